@@ -58,6 +58,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "(default equal)")
     parser.add_argument("--record", default=None, metavar="FILE",
                         help="write the calibration record (YAML, atomic)")
+    parser.add_argument("--sign", default=None, metavar="KEY",
+                        help="sign the record with this Ed25519 private key (gt-twin keygen; "
+                             "mode 0600); needs --record and --unit")
+    parser.add_argument("--unit", default=None, metavar="UNIT_ID",
+                        help="unit the record is for (the twin's unit_id, e.g. unit1); "
+                             "written into the record's identity")
 
 
 def _weights(text: str | None, mode: str = "grid") -> dict[str, float] | None:
@@ -97,6 +103,15 @@ def run(args: argparse.Namespace) -> dict:
     from gt_twin.calibration.synthetic import synthetic_table7
     from gt_twin.model.engine import Engine
 
+    key = None
+    if args.sign or args.unit:
+        from gt_twin.security import signing
+
+        if not args.record:
+            raise InputError("--sign / --unit need --record FILE")
+        if args.sign and not args.unit:
+            raise InputError("--sign needs --unit UNIT_ID (the twin checks the record's unit)")
+        key = signing.load_private_key(args.sign) if args.sign else None  # fail before fitting
     eng = Engine()
     window = None
     read: dict | None = None
@@ -150,6 +165,12 @@ def run(args: argparse.Namespace) -> dict:
                               point_ids=result.get("fit_ids", list(data.ids)), window=window)
         if read is not None:
             rec["read_report"] = read
+        if args.unit:
+            rec["identity"] = signing.identity(args.unit, eng.cfg)
+            rec["created"] = rec["time_utc"]
+        if key is not None:
+            rec = signing.sign_record(rec, key)
+            result["signature_key_id"] = rec["signature"]["key_id"]
         result["record"] = str(cal.write_record(args.record, rec))
     return result
 

@@ -60,6 +60,7 @@ from gt_twin.calibration.runtime import (
 )
 from gt_twin.errors import ConfigError, InputError
 from gt_twin.model.correction import FACTOR_NAMES, CorrectionFactors
+from gt_twin.security import signing as sec
 from gt_twin.twin.monitoring import ERROR, LEVEL_NAMES, OK, WARN
 
 RuntimeFactory = Callable[[CalibratorConfig, Any], CalibratorRuntime]
@@ -107,6 +108,14 @@ PARAMETERS: dict[str, tuple[Any, int, str, tuple[float, float] | None]] = {
     "diagnostics_period": (1.0, _D, "s between /diagnostics messages", (0.05, 3600.0)),
     "hardware_id": ("", _S, "DiagnosticStatus.hardware_id; '' the unit namespace (as "
                     "twin_node: the target's or this node's namespace)", None),
+    # who may change the twin (docs/security.md)
+    "signing_key": ("", _S, "Ed25519 private key (PEM, mode 0600, gt-twin keygen) that "
+                    "signs every record; '' unsigned records", None),
+    "push": ("parameters", _S, "how accepted factors reach the twin: parameters (the 12 "
+             "correction.* in one atomic set) | record (the signed record as the twin's "
+             "calibration_record; for a twin with factor_source signed_records)", None),
+    "unit_id": ("", _S, "unit named in the record's identity; '' the target's namespace "
+                "(twin_node's unit_id rule)", None),
 }
 for _ch in CHANNELS:
     PARAMETERS[f"steady_tol.{_ch}"] = (
@@ -214,6 +223,7 @@ class CalibratorNode(Node):
             self.declare_parameter(name, default, _descriptor(name, ptype, text, rng))
         try:
             self._config()  # fail fast on an invalid parameter set
+            self._signing_key()
         except ConfigError:
             super().destroy_node()
             raise
@@ -282,6 +292,7 @@ class CalibratorNode(Node):
                 "finished (calibrator/status shows state idle)"))
         try:
             self._config(params)
+            self._signing_key(params)
         except (ConfigError, TypeError, ValueError) as exc:
             return SetParametersResult(successful=False, reason=str(exc))
         return SetParametersResult(successful=True)
@@ -432,6 +443,9 @@ class CalibratorNode(Node):
                timeout: float, verify_timeout: float) -> RunStatus:
         """Push the accepted factors in one atomic call, wait until twin/correction shows
         them, then write the record; otherwise restore the previous factors, no record."""
+        if self.get_parameter("push").value == "record":
+            return self._apply_record(status, runtime, outcome, current, target, timeout,
+                                      verify_timeout)
         new = outcome.factors.as_dict()
         with self._corr:
             seq0 = self._corr_seq
@@ -456,14 +470,111 @@ class CalibratorNode(Node):
                                "verified_on": self.resolve_topic_name(
                                    _correction_topic(target))}}
         try:
-            path = runtime.write_record(outcome, applied)
-        except OSError as exc:
+            path = self._write_record(runtime, outcome, applied)
+        except (OSError, ConfigError) as exc:
             return replace(status, applied=True, code="record_write_failed", level=ERROR,
                            reason=f"applied to {target}, but writing "
                                   f"{runtime.config.record_path} failed: {exc}")
         return replace(status, applied=True, record_path=str(path),
                        reason=f"{outcome.reason}; applied to {target} and verified on "
                               f"{_correction_topic(target)}")
+
+    # ------------------------------------------------------------------ signed records
+    def _signing_key(self, overrides: Sequence[Any] = ()) -> Any:
+        """The private key of ``signing_key`` (None: unsigned); checks ``push`` too.
+        ConfigError (one line) when the key file is unreadable or too open."""
+        values = {n: self.get_parameter(n).value for n in ("signing_key", "push")}
+        values.update({p.name: p.value for p in overrides if p.name in values})
+        if values["push"] not in ("parameters", "record"):
+            raise ConfigError(f"push {values['push']!r}: use 'parameters' or 'record'")
+        return sec.load_private_key(values["signing_key"]) if values["signing_key"] else None
+
+    def _unit_id(self) -> str:
+        unit = str(self.get_parameter("unit_id").value).strip()
+        if unit:
+            return unit
+        target = str(self.get_parameter("target_node").value)
+        ns = target.rpartition("/")[0] if target.startswith("/") else self.get_namespace()
+        return ns.strip("/")
+
+    def _signed(self, record: dict[str, Any], engine_config: str) -> dict[str, Any]:
+        """``record`` with its identity (unit, engine), signed when signing_key is set."""
+        key = self._signing_key()
+        out = {**record, "identity": sec.identity(self._unit_id(), engine_config or None)} \
+            if key is not None or self._unit_id() else dict(record)
+        return sec.sign_record(out, key) if key is not None else out
+
+    def _write_record(self, runtime: CalibratorRuntime, outcome: CalibrationOutcome,
+                      applied: dict[str, Any]) -> Path:
+        from gt_twin.calibration.calibrate import write_record
+
+        assert outcome.record is not None
+        return write_record(runtime.config.record_path,
+                            self._signed({**outcome.record, **applied},
+                                         runtime.config.engine_config))
+
+    def _push_record(self, record: dict[str, Any], timeout: float) -> tuple[bool, str]:
+        """Hand ``record`` to the twin as its calibration_record (one atomic set)."""
+        text = yaml.safe_dump(record, sort_keys=False)
+        param = Parameter(name="calibration_record",
+                          value=ParameterValue(type=_S, string_value=text))
+        resp = self._call(self._set_client,
+                          SetParametersAtomically.Request(parameters=[param]), timeout)
+        if resp is None:
+            return False, f"set_parameters_atomically not answered within {timeout:g} s"
+        return bool(resp.result.successful), resp.result.reason or (
+            "" if resp.result.successful else "refused")
+
+    def _apply_record(self, status: RunStatus, runtime: CalibratorRuntime,
+                      outcome: CalibrationOutcome, current: CorrectionFactors, target: str,
+                      timeout: float, verify_timeout: float) -> RunStatus:
+        """push:=record: sign the record, hand it to the twin, wait until twin/correction
+        shows its factors, then write it; a record the twin took but did not show is undone
+        by a (signed) record of the previous factors."""
+        new = outcome.factors.as_dict()
+        assert outcome.record is not None
+        now = time.time()
+        applied = {"applied": {"target_node": target, "time_utc": _iso(now),
+                               "pushed_as": "calibration_record",
+                               "verified_on": self.resolve_topic_name(
+                                   _correction_topic(target))}}
+        try:
+            record = self._signed({**outcome.record, **applied}, runtime.config.engine_config)
+        except ConfigError as exc:
+            return replace(status, code="signing_failed", level=ERROR, accepted=False,
+                           reason=f"record not signed: {exc}; nothing pushed")
+        with self._corr:
+            seq0 = self._corr_seq
+        pushed, why = self._push_record(record, timeout)
+        if not pushed:
+            return replace(status, code="push_failed", level=ERROR, accepted=False,
+                           reason=f"record not applied by {target}: {why}; nothing "
+                                  "changed; no record written")
+        seen = self._wait_correction(new, seq0, verify_timeout)
+        if seen is not None:
+            undo = {"factors": current.as_dict(), "restores": "previous factors after an "
+                    "unverified push", "created": datetime.now(timezone.utc).isoformat(
+                        timespec="seconds")}
+            back, why_back = self._push_record(self._signed(undo, runtime.config.engine_config),
+                                               timeout)
+            note = "previous factors restored" if back else f"restoring failed: {why_back}"
+            return replace(status, code="not_verified", level=ERROR, accepted=False,
+                           reason=f"{target} took the record but its "
+                                  f"{_correction_topic(target)} did not show it within "
+                                  f"{verify_timeout:g} s ({seen}); {note}; no record written")
+        self._calibrated_at = now
+        status = replace(status, verified=True, factors=tuple(new.items()))
+        from gt_twin.calibration.calibrate import write_record
+
+        try:
+            path = write_record(runtime.config.record_path, record)
+        except OSError as exc:
+            return replace(status, applied=True, code="record_write_failed", level=ERROR,
+                           reason=f"applied to {target}, but writing "
+                                  f"{runtime.config.record_path} failed: {exc}")
+        return replace(status, applied=True, record_path=str(path),
+                       reason=f"{outcome.reason}; signed record applied to {target} and "
+                              f"verified on {_correction_topic(target)}")
 
     def _wait_correction(self, factors: dict[str, float], seq0: int, timeout: float
                          ) -> str | None:

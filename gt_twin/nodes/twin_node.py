@@ -49,6 +49,8 @@ from gt_twin.errors import GtTwinError
 from gt_twin.model.correction import BOUNDS, FACTOR_NAMES, CorrectionFactors
 from gt_twin.model.engine import Engine
 from gt_twin.model.layout import P_INDEX
+from gt_twin.security import publishers as sec_pub
+from gt_twin.security import signing as sec
 from gt_twin.twin.monitoring import ERROR, OK, STALE, DetectorConfig
 from gt_twin.twin.runtime import (
     NS_PER_S,
@@ -233,6 +235,7 @@ class TwinNode(Node):
             "Ngen; twin/residuals carry T3 P3 T7 P7 Ngen) or 'island' (the paper's: Ngen in, "
             "n integrated and compared; T3 P3 T7 P7 n)", constraints="grid | island"))
         dp("engine_config", "", _str("engine YAML; empty: the installed pg9171e.yaml"))
+        self._declare_security_parameters()
         dp("calibration_file", "", _str("correction factors YAML or calibration record; "
                                         "empty: defaults (or correction.* parameters)"))
         cal = self.get_parameter("calibration_file").value
@@ -240,7 +243,7 @@ class TwinNode(Node):
         base = CorrectionFactors()
         if cal:
             try:
-                base, self._calibration = load_calibration(cal)
+                base, self._calibration = self._load_calibration_file(cal)
             except (GtTwinError, OSError, ValueError) as exc:  # one line, no traceback
                 raise SystemExit(f"twin_node: calibration_file: {exc}") from None
         self._file_factors = base
@@ -316,6 +319,7 @@ class TwinNode(Node):
             factors = CorrectionFactors(**{n: self._p(f"correction.{n}") for n in FACTOR_NAMES})
         except (GtTwinError, ValueError) as exc:
             raise SystemExit(f"twin_node: invalid parameters: {exc}") from exc
+        self._security_startup_check(factors)
         info = self._calibration
         if info.source != "default" and factors != self._file_factors:
             info = CalibrationInfo(source="parameters (overriding calibration_file)")
@@ -347,6 +351,10 @@ class TwinNode(Node):
         """Validate the whole set (factors: a steady state at the current inputs), without
         side effects; accept all or nothing, so the parameters never disagree with
         twin/correction. The changes are applied in :meth:`_post_set_parameters`."""
+        if not self._reverting:
+            why = self._security_check(params)
+            if why:
+                return SetParametersResult(successful=False, reason=why)
         factor_changes, detector_changes = {}, {}
         for p in params:
             if p.name.startswith("correction."):
@@ -380,6 +388,8 @@ class TwinNode(Node):
         rt = self.runtime
         if rt is None:
             return
+        if not self._reverting:
+            self._apply_record(params)
         names = {p.name for p in params}
         factors = CorrectionFactors(**{n: self._p(f"correction.{n}") for n in FACTOR_NAMES})
         if self._reverting:  # the runtime's own factors, back into the parameters
@@ -499,7 +509,8 @@ class TwinNode(Node):
             self._diag_pub.publish(msg)
             return
         now = time.monotonic()
-        msg.status = [diagnostic_status(d) for d in rt.diagnostics(now)] + [self._qos_status()]
+        msg.status = [diagnostic_status(d) for d in rt.diagnostics(now)] + [
+            self._qos_status(), self._security_status(now)]
         self._diag_pub.publish(msg)
         age = rt.input_age(now)
         stale = rt.trimmed and (age is None or age > rt.config.stale_timeout)
@@ -508,6 +519,146 @@ class TwinNode(Node):
                 "inputs stale: no valid plant/inputs for "
                 + (f"{age:.3g} s" if age is not None else "ever"))
         self._was_stale = stale
+
+    # ------------------------------------------------------------------ security
+    # Who may change the twin (docs/security.md); the logic is in gt_twin.security.
+    def _declare_security_parameters(self) -> None:
+        """factor_source, trusted_public_key, unit_id, allowed_publishers,
+        calibration_record; builds the record policy and the publisher watch."""
+        dp = self.declare_parameter
+        dp("factor_source", "parameters", _str(
+            "who may change the correction factors: 'parameters' (lab: correction.* "
+            "parameters and calibration_record) or 'signed_records' (plant network: only "
+            "calibration records signed by trusted_public_key, for this unit and engine)",
+            constraints="parameters | signed_records"))
+        dp("trusted_public_key", "", _str(
+            "the calibrator's public key, 'ed25519:<base64>' (gt-twin keygen); required by "
+            "signed_records; when set, records are verified in the lab profile too"))
+        dp("unit_id", "", _str("unit a record must be for (its identity.unit_id); empty: "
+                               "the namespace, e.g. unit1"))
+        dp("allowed_publishers", [], ParameterDescriptor(
+            type=ParameterType.PARAMETER_STRING_ARRAY, read_only=True, description=(
+                "fully qualified node names allowed to publish plant/inputs and "
+                "plant/measurements (e.g. /unit1/plant_bridge); empty: any, each "
+                "topic's publisher set is still watched on /diagnostics")))
+        dp("calibration_record", "", _str(
+            "YAML text of a calibration record to apply (what calibrator_node pushes with "
+            "push:=record); verified before use, refused with the reason otherwise",
+            read_only=False))
+        source = self._p("factor_source")
+        if source not in ("parameters", "signed_records"):
+            raise SystemExit(f"twin_node: factor_source {source!r}: use 'parameters' or "
+                             "'signed_records'")
+        key_text = str(self._p("trusted_public_key")).strip()
+        unit = str(self._p("unit_id")).strip() or self.get_namespace().strip("/")
+        try:
+            key = sec.parse_public_key(key_text) if key_text else None
+            engine = sec.engine_identity(self._p("engine_config") or None)
+        except GtTwinError as exc:
+            raise SystemExit(f"twin_node: {exc}") from None
+        if source == "signed_records" and (key is None or not unit):
+            raise SystemExit("twin_node: factor_source signed_records needs "
+                             "trusted_public_key and a unit_id (or a namespace)")
+        self._production = source == "signed_records"
+        self._policy = sec.RecordPolicy(public_key=key, unit_id=unit, engine=engine)
+        self._sec_log = sec_pub.SecurityLog()
+        self._sec_profile = {"factor_source": source, "unit_id": unit, "engine": engine,
+                             "trusted_key_id": sec.key_id(key) if key is not None else "none"}
+        self._record_pending: tuple[str, Any] | None = None
+        allowed = [a for a in self._p("allowed_publishers") if str(a).strip()]
+        self._pub_watch = sec_pub.PublisherWatch(
+            [self.resolve_topic_name(t) for t in ("plant/inputs", "plant/measurements")],
+            allowed)
+
+    def _load_calibration_file(self, path: str) -> tuple[CorrectionFactors, CalibrationInfo]:
+        """calibration_file: as before in the lab profile without a trusted key; verified
+        (signature, unit, engine) under signed_records or with trusted_public_key."""
+        if not self._policy.signed:
+            return load_calibration(path)
+        data = sec.read_record(path)
+        factors, info, kid = sec.verified_calibration(data, self._policy, path)
+        self._policy.accepted(data)
+        self._sec_log.applied(f"{path} (key {kid})")
+        return factors, info
+
+    def _security_startup_check(self, factors: CorrectionFactors) -> None:
+        """signed_records: correction.* from a params file / overrides are refused too."""
+        if self._production and factors != self._file_factors:
+            raise SystemExit("twin_node: factor_source signed_records: correction.* "
+                             "parameters may not be set; the factors come from a signed "
+                             "calibration_file or calibration_record")
+
+    def _security_check(self, params: list[Parameter]) -> str:
+        """'' when the set may go on; else why it is refused (logged, on /diagnostics)."""
+        factor = [p.name for p in params if p.name.startswith("correction.")]
+        record = next((p for p in params if p.name == "calibration_record"), None)
+        why = ""
+        if factor and self._production:
+            why = (f"factor_source is signed_records: {', '.join(factor)} refused; factors "
+                   "change only through a signed calibration record (calibration_record)")
+        elif factor and record is not None and record.value:
+            why = "calibration_record and correction.* in one set; send one or the other"
+        elif record is not None and record.value:
+            if self.runtime is None:
+                return ("the twin is starting (loading the model kernels); try again when "
+                        "/diagnostics no longer reports 'warming up'")
+            try:
+                data = sec.parse_record_text(str(record.value))
+                factors, info, kid = sec.verified_calibration(data, self._policy,
+                                                              "calibration_record")
+                bad = self.runtime.check_factors(factors)
+                if bad:
+                    raise sec.RecordRefusedError(f"record factors refused: {bad}")
+            except sec.RecordRefusedError as exc:
+                why = f"calibration record refused: {exc}"
+            else:
+                self._record_pending = (str(record.value), (data, factors, info, kid))
+        if why:
+            self._sec_log.refuse(why, time.monotonic())
+            self.get_logger().error(why)
+        return why
+
+    def _apply_record(self, params: list[Parameter]) -> None:
+        """Use an accepted calibration_record (verified in :meth:`_security_check`); the
+        correction.* parameters follow it."""
+        record = next((p for p in params if p.name == "calibration_record"), None)
+        pending, self._record_pending = self._record_pending, None
+        rt = self.runtime
+        if record is None or not record.value or pending is None or rt is None \
+                or pending[0] != record.value:
+            return
+        data, factors, info, kid = pending[1]
+        info.source = f"calibration_record ({'key ' + kid if kid else 'unsigned'})"
+        info.applied_s = time.monotonic()
+        rt.set_calibration(factors, info)
+        self._policy.accepted(data)
+        self._sec_log.applied(f"record created {data.get('created', '?')} "
+                              f"({'key ' + kid if kid else 'unsigned'})")
+        self._reverting = True
+        try:
+            self.set_parameters([Parameter(f"correction.{k}", value=float(v))
+                                 for k, v in factors.as_dict().items()])
+        finally:
+            self._reverting = False
+        self._factors = factors
+        if not rt.trimmed:
+            self._publish_correction()
+        self.get_logger().info(f"calibration record applied ({info.source}; effective at "
+                               "the next step boundary)")
+
+    def _security_status(self, now: float) -> DiagnosticStatus:
+        """``<node>: security``: profile, refused writes, publishers of the plant topics."""
+        for topic in self._pub_watch.topics:
+            try:
+                infos = self.get_publishers_info_by_topic(topic)
+            except Exception:  # noqa: BLE001 - graph query during shutdown
+                continue
+            names = [f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos]
+            self._pub_watch.update(topic, names, now)
+        ns = self.get_namespace().strip("/")
+        return diagnostic_status(sec_pub.security_status(
+            f"{self.get_fully_qualified_name()}: security", self._p("hardware_id") or ns
+            or "gt_twin", self._sec_profile, self._sec_log, self._pub_watch, now))
 
 
 def main(args: list[str] | None = None) -> None:

@@ -73,7 +73,12 @@ def load_calibration(path: str | Path) -> tuple[CorrectionFactors, CalibrationIn
     time stamp ``created_unix``, from which the age is reported
     (:meth:`CalibrationInfo.age_s`). Raises ConfigError / InputError with one clear line.
     """
-    data = _read_yaml(path)
+    return calibration_from_data(_read_yaml(path), str(path))
+
+
+def calibration_from_data(data: Any, source: str) -> tuple[CorrectionFactors, CalibrationInfo]:
+    """:func:`load_calibration` of already parsed YAML ``data`` (``source`` names it)."""
+    path = source
     factors_map = data["factors"] if isinstance(data, dict) and "factors" in data else data
     if not isinstance(factors_map, dict):
         raise ConfigError(f"{path}: expected a mapping of correction factors")
@@ -81,7 +86,7 @@ def load_calibration(path: str | Path) -> tuple[CorrectionFactors, CalibrationIn
     info = CalibrationInfo(source=str(path))
     if isinstance(data, dict) and "factors" in data:
         for key, value in data.items():
-            if key in ("factors", *_TIME_KEYS):
+            if key in ("factors", "signature", *_TIME_KEYS):
                 continue
             if isinstance(value, dict):  # e.g. rel_error: {T3: ..}
                 for k, v in value.items():
