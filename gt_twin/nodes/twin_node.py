@@ -536,10 +536,10 @@ class TwinNode(Node):
             "signed_records; when set, records are verified in the lab profile too"))
         dp("unit_id", "", _str("unit a record must be for (its identity.unit_id); empty: "
                                "the namespace, e.g. unit1"))
-        dp("allowed_publishers", [], ParameterDescriptor(
+        dp("allowed_publishers", [""], ParameterDescriptor(
             type=ParameterType.PARAMETER_STRING_ARRAY, read_only=True, description=(
                 "fully qualified node names allowed to publish plant/inputs and "
-                "plant/measurements (e.g. /unit1/plant_bridge); empty: any, each "
+                "plant/measurements (e.g. /unit1/plant_bridge); [''] (default): any, each "
                 "topic's publisher set is still watched on /diagnostics")))
         dp("calibration_record", "", _str(
             "YAML text of a calibration record to apply (what calibrator_node pushes with "
