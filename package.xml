@@ -31,6 +31,7 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
+  <exec_depend>python3-cryptography</exec_depend>
   <!-- Not in rosdistro: pip keys defined in rosdep/gt_twin.yaml (see README, "Launch (ROS 2
        install)", for the sources.list.d line) -->
   <exec_depend>python3-mcap-pip</exec_depend>

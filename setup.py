@@ -42,6 +42,7 @@ setup(
         "zstandard>=0.21",
         "rosbags>=0.10",
         "dask[distributed]>=2023.1",  # gap-benchmark --plant variant: cases as Dask tasks
+        "cryptography>=42",  # Ed25519 signatures of calibration records (docs/security.md)
     ],
     zip_safe=True,
     maintainer="gt_twin developers",

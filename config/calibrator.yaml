@@ -51,3 +51,7 @@
     period: 3600.0              # s between automatic runs; 0 = only on ~/recalibrate
     diagnostics_period: 1.0     # s between /diagnostics messages (steady clock)
     hardware_id: ""             # DiagnosticStatus.hardware_id; "" = the unit namespace
+    # who may change the twin (docs/security.md)
+    signing_key: ""             # Ed25519 private key (gt-twin keygen; mode 0600); "" = unsigned records
+    push: parameters            # parameters (12 correction.* in one atomic set) | record (signed record -> twin's calibration_record)
+    unit_id: ""                 # unit named in the record's identity; "" = the target's namespace

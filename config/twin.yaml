@@ -24,6 +24,11 @@
     queue: 1000               # measurements waiting for the model
     diagnostics_period: 1.0   # s between /diagnostics messages
     hardware_id: ""           # "" = the namespace (e.g. unit1)
+    # who may change the twin (docs/security.md; README "Deployment")
+    factor_source: parameters # parameters (lab) | signed_records (plant network: only signed records)
+    trusted_public_key: ""    # "ed25519:<base64>" of the calibrator's key (gt-twin keygen)
+    unit_id: ""               # unit a record must name; "" = the namespace (e.g. unit1)
+    allowed_publishers: [""]  # node names allowed on plant/*, e.g. ["/unit1/plant_bridge"]; [""] = any
     detector:                 # residual detectors, thresholds in learned noise sigmas
       method: ewma            # ewma | cusum
       learn_samples: 600      # healthy window (60 s at 10 Hz)

@@ -341,6 +341,8 @@ def test_production_twin_refuses_an_unsigned_calibration_file(ros, keys, tmp_pat
     path = write_record(tmp_path / "rec.yaml", _record())
     with pytest.raises(SystemExit, match="calibration_file: record is not signed"):
         _production_twin(ros, keys["pub"], calibration_file=str(path))
+    with pytest.raises(SystemExit, match="correction.. parameters may not be set"):
+        _production_twin(ros, keys["pub"], **{"correction.Com_W": 0.99})
 
 
 class _Canned:
