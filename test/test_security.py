@@ -360,12 +360,7 @@ class _Canned:
 
 def test_signed_calibration_loop_over_dds_and_endpoints_in_the_policy(ros, keys, tmp_path):
     twin = _production_twin(ros, keys["pub"])
-    cal = ros.add(CalibratorNode(context=ros.ctx, namespace=NS, parameter_overrides=[
-        Parameter(k, value=v) for k, v in {
-            "signing_key": str(keys["key_path"]), "push": "record", "period": 0.0,
-            "record_path": str(tmp_path / "rec.yaml"), "bag_path": str(tmp_path),
-            "service_timeout": 20.0, "verify_timeout": 20.0}.items()],
-        runtime_factory=lambda cfg, eng: _Canned(cfg)))
+    cal = _calibrator(ros, tmp_path, signing_key=str(keys["key_path"]))
     rec = ros.add(RecorderNode(context=ros.ctx, namespace=NS, parameter_overrides=[
         Parameter("out_dir", value=str(tmp_path / "bags"))]))
     tester = ros.add(rclpy.create_node("operator", context=ros.ctx, namespace=NS))
@@ -406,3 +401,38 @@ def test_signed_calibration_loop_over_dds_and_endpoints_in_the_policy(ros, keys,
                 if not sros2.permits(r.get(rule, set()), topic):
                     missing.append(f"{name} {rule} {topic}")
     assert not missing, f"endpoints not in {POLICY.name}: {missing}"
+
+
+def _calibrator(ros: Ros, tmp_path: Path, **over):
+    params = {"push": "record", "period": 0.0, "record_path": str(tmp_path / "rec.yaml"),
+              "bag_path": str(tmp_path), "service_timeout": 20.0, "verify_timeout": 20.0,
+              **over}
+    return ros.add(CalibratorNode(context=ros.ctx, namespace=NS, parameter_overrides=[
+        Parameter(k, value=v) for k, v in params.items()],
+        runtime_factory=lambda cfg, eng: _Canned(cfg)))
+
+
+def test_calibrator_refused_by_the_twin_writes_nothing(ros, keys, tmp_path):
+    """A record for another unit: the twin's reason reaches calibrator/status, no file."""
+    twin = _production_twin(ros, keys["pub"])
+    _calibrator(ros, tmp_path, signing_key=str(keys["key_path"]), unit_id="unit2")
+    tester = ros.add(rclpy.create_node("operator", context=ros.ctx, namespace=NS))
+    status: list[DiagnosticStatus] = []
+    tester.create_subscription(DiagnosticStatus, "calibrator/status", status.append, LATCHED)
+    trigger = tester.create_client(Trigger, "calibrator_node/recalibrate")
+    ros.spin_until(trigger.service_is_ready, 30.0, "~/recalibrate")
+    fut = trigger.call_async(Trigger.Request())
+    ros.spin_until(fut.done, 30.0, "the trigger reply")
+    ros.spin_until(lambda: status and {k.key: k.value for k in status[-1].values}.get(
+        "run") == "1", 60.0, "calibrator/status of run 1")
+    kv = {k.key: k.value for k in status[-1].values}
+    assert kv["result"] == "push_failed" and status[-1].level == bytes([ERROR])
+    assert "record is for unit 'unit2', this twin is unit 'unit1'" in kv["reason"], kv
+    assert not (tmp_path / "rec.yaml").exists() and twin.runtime.factors == CorrectionFactors()
+
+
+def test_calibrator_refuses_a_signing_key_others_can_read(ros, tmp_path):
+    key, _, _ = sec.generate_keypair(tmp_path / "k")
+    os.chmod(key, 0o640)
+    with pytest.raises(sec.ConfigError, match="mode 0640 lets group or others read it"):
+        _calibrator(ros, tmp_path, signing_key=str(key))

@@ -693,6 +693,8 @@ class CalibratorNode(Node):
             "target_node": str(self.get_parameter("target_node").value),
             "bag_path": str(self.get_parameter("bag_path").value),
             "mode": str(self.get_parameter("mode").value),
+            "push": str(self.get_parameter("push").value),
+            "signing_key": str(self.get_parameter("signing_key").value) or "none (unsigned)",
         }
         message = s.reason if active is None else f"run {active.run} running; last: {s.reason}"
         return DiagnosticStatus(level=bytes([s.level]),

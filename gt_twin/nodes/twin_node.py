@@ -545,6 +545,9 @@ class TwinNode(Node):
             "YAML text of a calibration record to apply (what calibrator_node pushes with "
             "push:=record); verified before use, refused with the reason otherwise",
             read_only=False))
+        if self._p("calibration_record"):
+            raise SystemExit("twin_node: calibration_record is for records pushed at run "
+                             "time; give a record at start as calibration_file")
         source = self._p("factor_source")
         if source not in ("parameters", "signed_records"):
             raise SystemExit(f"twin_node: factor_source {source!r}: use 'parameters' or "
