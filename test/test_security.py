@@ -73,6 +73,26 @@ def test_keygen_cli_writes_0600_key_and_never_overwrites(tmp_path, capsys):
     assert "exists; not overwritten" in err and key.read_bytes() == before
 
 
+def test_calibrate_sign_writes_a_record_the_twin_policy_accepts(tmp_path, keys, capsys):
+    from gt_twin.cli import main
+
+    rec = tmp_path / "rec.yaml"
+    assert main(["calibrate", "--record", str(rec), "--sign", str(keys["key_path"]),
+                 "--json"]) == 2  # no --unit: usage error before any fitting
+    assert "--sign needs --unit" in json.loads(capsys.readouterr().out)["error"]
+    assert main(["calibrate", "--point", "table7-synthetic", "--runs", "1", "--iters", "2",
+                 "--pop", "6", "--no-polish", "--record", str(rec), "--sign",
+                 str(keys["key_path"]), "--unit", "unit1", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    data = sec.read_record(rec)
+    policy = sec.RecordPolicy(sec.parse_public_key(keys["pub"]), "unit1",
+                              sec.engine_identity())
+    factors, _, kid = sec.verified_calibration(data, policy, str(rec))
+    assert kid == out["signature_key_id"] and factors.as_dict() == out["factors"]
+    with pytest.raises(sec.RecordRefusedError, match="for unit 'unit1'"):
+        sec.RecordPolicy(policy.public_key, "unit3", policy.engine).check(data)
+
+
 def test_private_key_readable_by_others_is_refused_with_one_line(tmp_path):
     key, _, _ = sec.generate_keypair(tmp_path)
     os.chmod(key, 0o644)
