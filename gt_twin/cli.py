@@ -17,7 +17,7 @@ import pkgutil
 import sys
 from typing import Any
 
-from gt_twin import commands
+from gt_twin import commands, progress
 from gt_twin.errors import GtTwinError, SolverError
 from gt_twin.jsonio import to_jsonable
 
@@ -80,6 +80,7 @@ def main(argv: list[str] | None = None) -> int:
             print(json.dumps({"error": str(exc), "command": cmd}))
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    progress.set_json(getattr(args, "json", False))  # bars: gt_twin.progress.enabled
     try:
         result = args._run(args)
     except SolverError as exc:

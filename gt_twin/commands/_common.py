@@ -7,11 +7,12 @@ import sys
 
 from gt_twin.model.correction import CorrectionFactors
 from gt_twin.model.engine import TABLE7_INPUTS, TABLE7_TARGETS, Engine
-from gt_twin.units import deg_to_rad, inputs_from_si, rpm_to_rad_s
+from gt_twin.units import QUANTITY, deg_to_rad, fmt, inputs_from_si, quantity_arg, rpm_to_rad_s
 
 TABLE7_INPUTS_SI = {**TABLE7_INPUTS, "IGV": deg_to_rad(TABLE7_INPUTS["IGV"])}
 TABLE7_TARGETS_SI = {**TABLE7_TARGETS, "n": rpm_to_rad_s(TABLE7_TARGETS["n"])}
-_UNITS = {"T0": "K", "P0": "Pa", "Wf": "kg/s", "Ngen": "W", "IGV": "rad"}
+_UNITS = {"T0": "K (or degC)", "P0": "Pa (or kPa, bar)", "Wf": "kg/s", "Ngen": "W (or kW, MW)",
+          "IGV": "deg or rad (unit required)"}
 
 
 def add_engine_arguments(p: argparse.ArgumentParser) -> None:
@@ -23,8 +24,10 @@ def add_engine_arguments(p: argparse.ArgumentParser) -> None:
 
 def add_input_arguments(p: argparse.ArgumentParser) -> None:
     for name, unit in _UNITS.items():
-        p.add_argument(f"--{name}", type=float, default=None,
-                       help=f"{name} in {unit} (default: Table 7, {TABLE7_INPUTS_SI[name]:.6g})")
+        p.add_argument(f"--{name}", type=quantity_arg(QUANTITY[name]), default=None,
+                       metavar="VALUE[UNIT]",
+                       help=f"{name}, {unit} (default: Table 7, "
+                            f"{fmt(name, TABLE7_INPUTS_SI[name]).replace('%', '%%')})")
 
 
 def inputs_from_args(args: argparse.Namespace) -> tuple[dict[str, float], bool]:
@@ -42,4 +45,5 @@ def engine_from_args(args: argparse.Namespace) -> tuple[Engine, CorrectionFactor
 
 
 def progress(msg: str) -> None:
+    """One progress line on stderr (bars: :mod:`gt_twin.progress`)."""
     print(msg, file=sys.stderr, flush=True)

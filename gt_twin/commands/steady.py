@@ -17,7 +17,7 @@ from gt_twin.commands._common import (
 from gt_twin.errors import SolverError
 from gt_twin.model.layout import measured_for
 from gt_twin.model.steady import SteadySolver
-from gt_twin.units import inputs_to_si, rad_s_to_rpm, rpm_to_rad_s
+from gt_twin.units import fmt, inputs_to_si, pct, quantity_arg, rad_s_to_rpm, rpm_to_rad_s
 
 NAME = "steady"
 HELP = "steady-state CMF solve (default: the paper's Table 7 inputs)"
@@ -30,8 +30,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="grid (default): n and Wf given, Ngen simulated (a unit on the grid); "
                         "island (alias speed, the paper's): Wf and Ngen given, n solved; "
                         "load: n and Ngen given, Wf solved (default: %(default)s)")
-    p.add_argument("--n", type=float, default=None,
-                   help="shaft speed in rad/s (grid and load modes; default: Table 7's "
+    p.add_argument("--n", type=quantity_arg("speed"), default=None, metavar="VALUE[UNIT]",
+                   help="shaft speed, rad/s or rpm (grid and load modes; default: Table 7's "
                         "3000 rpm = 314.16 rad/s)")
     p.add_argument("--tol", type=_tolerance, default=1e-10,
                    help="residual tolerance on max |eps| (finite, 1e-15 <= tol <= 1e-3)")
@@ -80,15 +80,27 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "stations": stations_si(r.stations) if r.converged else None,
     }
     lines = [f"steady ({mode} mode): {r.status} in {r.iterations} iterations, "
-             f"max|eps| = {r.max_abs_residual:.2e}"]
-    if r.converged and mode == "load":
-        lines.append(f"  Wf  = {r.inputs['Wf']:14.6g} kg/s (solved)")
+             f"max|eps| = {r.max_abs_residual:.2e} (relative)"]
+    given = inputs_to_si(r.inputs)
+    solved = {"island": "n", "load": "Wf"}.get(mode)
+    if mode in ("grid", "load"):
+        given["n"] = rpm_to_rad_s(n)
+    lines.append("  given: " + ", ".join(f"{k} {fmt(k, v)}" for k, v in given.items()
+                                         if k != solved and not (mode == "grid" and k == "Ngen")
+                                         and not (mode == "island" and k == "n")))
+    if r.converged and solved == "Wf":
+        lines.append(f"  Wf   = {fmt('Wf', r.inputs['Wf']):>14s}  (solved)")
     if r.converged:
         for k in channels:
-            err = f"  rel.err {rel[k]:+.4%}" if rel else ""
-            lines.append(f"  {k:3s} = {outputs[k]:14.6g}{err}")
+            if k in given and k != solved:
+                continue  # load mode: n is given
+            err = (f"  rel.err {pct(rel[k], 3, sign=True)} (Table 7: {fmt(k, targets[k])})"
+                   if rel else "")
+            tag = "  (solved)" if k in ("Ngen", "n") else ""
+            lines.append(f"  {k:4s} = {fmt(k, outputs[k]):>14s}{tag}{err}")
     else:
-        lines.append(f"  last residuals: {r.residuals}")
+        lines.append("  last residuals: " + ", ".join(f"{k} {pct(v, 3, sign=True)}"
+                                                      for k, v in r.residuals.items()))
     res["summary"] = "\n".join(lines)
     if not r.converged:
         raise SolverError(f"steady ({mode} mode) did not converge: {r.status}, max |eps| = "
