@@ -351,7 +351,8 @@ def test_turning_angle_tells_corner_from_curve():
 def test_simulate_cli_json(capsys):
     from gt_twin.cli import main
 
-    rc = main(["simulate", "--json", "--model", "icv", "--mode", "island", "--duration", "5",
+    rc = main(["simulate", "--json", "--series", "--model", "icv", "--mode", "island",
+               "--duration", "5",
                "--dstep", "0.05",
                "--step", "Wf:+10%"])
     assert rc == 0

@@ -136,7 +136,7 @@ def test_simulate_fuel_step_per_mode(mode, capsys):
     n 2983.1 -> 3385.1 rpm, T7 +0.76 K with the 0.2 physics). Tolerances: the measured value
     +- 0.5 % / 1 K / 0.5 rpm.
     """
-    assert cli.main(["simulate", "--mode", mode, "--step", "Wf:+10%", "--json"]) == 0
+    assert cli.main(["simulate", "--mode", mode, "--step", "Wf:+10%", "--series", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     r = out["response"]
     assert out["mode"] == mode

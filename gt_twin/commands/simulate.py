@@ -12,15 +12,16 @@ import argparse
 import math
 import re
 import sys
+from pathlib import Path
 
 import numpy as np
 
 from gt_twin.errors import InputError
 
 NAME = "simulate"
-HELP = "dynamic run of the ICV or CMF model with input steps (series in SI)"
+HELP = "dynamic run of the ICV or CMF model with input steps (series with --series or --out)"
 
-_STEP = re.compile(r"^\s*(\w+)\s*:\s*([+-]?\d+(?:\.\d*)?(?:[eE][+-]?\d+)?)\s*(%?)\s*$")
+_STEP = re.compile(r"^\s*(\w+)\s*:\s*([+-]?\d+(?:\.\d*)?(?:[eE][+-]?\d+)?)\s*(\S*)\s*$")
 SERIES = ("n", "T3", "P3", "T7", "P7", "piC", "Wc2", "W2", "T4", "P4", "P42", "beta_c")
 RESPONSE = ("T3", "P3", "T7", "P7")  # + n (island) or Ngen (grid)
 
@@ -32,8 +33,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="grid (default): n fixed at the design speed, Ngen simulated; "
                              "island (the paper's): Ngen an input, n integrated")
     parser.add_argument("--step", action="append", default=None, metavar="CH:+10%",
-                        help="input step, relative (Wf:+10%%) or absolute in SI (Wf:+0.5); "
-                             "repeatable (default Wf:+10%%)")
+                        help="input step, relative (Wf:+10%%) or absolute with a unit "
+                             "(IGV:-2deg, Ngen:-5MW, T0:+5K; a bare number is SI, but an "
+                             "angle needs its unit); repeatable (default Wf:+10%%)")
     parser.add_argument("--step-time", type=float, default=1.0,
                         help="time of the steps, s (default 1)")
     parser.add_argument("--duration", type=float, default=60.0,
@@ -47,24 +49,43 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--every", type=int, default=1,
                         help="keep every N-th sample in the output series (default 1)")
     parser.add_argument("--plot", default=None, metavar="FILE", help="PNG of n, T7 and inputs")
+    parser.add_argument("--series", action="store_true",
+                        help="put the time series (SI) into the JSON (left out by default: "
+                             "~1.8 MB for 60 s at 0.01 s)")
+    parser.add_argument("--out", default=None, metavar="FILE",
+                        help="write the time series (SI) to FILE: .csv (one column per "
+                             "channel, unit in the header) or .json")
 
 
 def parse_step(spec: str, mode: str = "island") -> tuple[str, float, bool]:
-    """'Wf:+10%' -> ('Wf', 0.10, True); 'Ngen:-5e6' -> ('Ngen', -5e6, False) (SI).
+    """'Wf:+10%' -> ('Wf', 0.10, True); 'Ngen:-5MW' or 'Ngen:-5e6' -> ('Ngen', -5e6, False).
 
-    The channel must be an input of ``mode`` (grid: T0 P0 Wf IGV n; island: T0 P0 Wf Ngen IGV).
+    Absolute steps are returned in SI (:func:`gt_twin.units.parse_quantity`, a change: a
+    bare number is SI except for an angle, which needs ``deg`` or ``rad``). The channel must
+    be an input of ``mode`` (grid: T0 P0 Wf IGV n; island: T0 P0 Wf Ngen IGV).
     """
     from gt_twin.model.layout import inputs_for
+    from gt_twin.units import QUANTITY, parse_quantity
 
     names = inputs_for(mode)
     m = _STEP.match(spec)
     if not m:
-        raise InputError(f"--step {spec!r}: expected CHANNEL:+10% or CHANNEL:+VALUE")
-    ch, val, pct = m.group(1), float(m.group(2)), m.group(3) == "%"
+        raise InputError(f"--step {spec!r}: expected CHANNEL:+10% or CHANNEL:+VALUE[UNIT]")
+    ch, val, unit = m.group(1), float(m.group(2)), m.group(3)
     if ch not in names:
         raise InputError(f"--step {spec!r}: channel {ch} is not an input of {mode} mode "
                          f"{names}")
-    return ch, val / 100.0 if pct else val, pct
+    if unit == "%":
+        return ch, val / 100.0, True
+    if ch not in QUANTITY or QUANTITY[ch] not in ("angle", "temperature", "pressure",
+                                                  "power", "speed", "mass_flow"):
+        if unit:
+            raise InputError(f"--step {spec!r}: {ch} takes no unit")
+        return ch, val, False
+    try:
+        return ch, parse_quantity(m.group(2) + unit, QUANTITY[ch], delta=True), False
+    except ValueError as exc:
+        raise InputError(f"--step {spec!r}: {exc}") from None
 
 
 def step_response(t: np.ndarray, y: np.ndarray, t_step: float) -> dict:
@@ -94,7 +115,7 @@ def run(args: argparse.Namespace) -> dict:
     from gt_twin.model.dynamics import make_model, simulate
     from gt_twin.model.engine import TABLE7_INPUTS, Engine
     from gt_twin.model.steady import SteadySolver
-    from gt_twin.units import inputs_from_si, inputs_to_si
+    from gt_twin.units import fmt, inputs_from_si, inputs_to_si
 
     if not (math.isfinite(args.duration) and args.duration > 0):
         raise InputError("--duration must be a positive number of seconds")
@@ -102,6 +123,8 @@ def run(args: argparse.Namespace) -> dict:
         raise InputError("--step-time must lie in [0, duration)")
     if args.every < 1:
         raise InputError("--every must be >= 1")
+    if args.out and Path(args.out).suffix.lower() not in (".csv", ".json"):
+        raise InputError(f"--out {args.out}: use a .csv or .json file")
     grid = args.mode == "grid"
     steps = [parse_step(s, args.mode) for s in (args.step or ["Wf:+10%"])]
     eng = Engine()
@@ -154,8 +177,11 @@ def run(args: argparse.Namespace) -> dict:
         "response": response,
         "final": final,
         "steady_at_final_inputs": steady.outputs() if steady.converged else None,
-        "series": series,
     }
+    if args.series:
+        res["series"] = series
+    if args.out:
+        res["series_file"] = _write_series(args.out, series)
     if steady.converged:
         ref = steady.outputs()
         res["final_rel_to_steady"] = {c: final[c] / ref[c] - 1.0 for c in final}
@@ -172,8 +198,37 @@ def run(args: argparse.Namespace) -> dict:
             f"T7 {r_t7['change']:+.1f} K (t63 {_s(r_t7['t63_s'])}), n held at "
             f"{base['n'] * 30.0 / math.pi:.0f} rpm")
     else:
-        res["summary"] += f"final n = {final['n']:.3f} rad/s, T7 = {final['T7']:.2f} K"
+        r_n = response["n"]
+        res["summary"] += (f"n {fmt('n', r_n['before'])} -> {fmt('n', final['n'])} "
+                           f"(t63 {_s(r_n['t63_s'])}), T7 {fmt('T7', final['T7'])} "
+                           f"({response['T7']['change']:+.1f} K)")
+    if args.out:
+        res["summary"] += f"; series in {res['series_file']}"
     return res
+
+
+def _write_series(path: str, series: dict) -> str:
+    """The series (SI) as CSV (unit in each column's header) or JSON, by the extension."""
+    import json
+
+    from gt_twin.units import QUANTITY
+
+    si = {"temperature": "K", "pressure": "Pa", "mass_flow": "kg/s", "power": "W",
+          "speed": "rad/s", "angle": "rad"}
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    if p.suffix.lower() == ".json":
+        p.write_text(json.dumps({k: np.asarray(v).tolist() for k, v in series.items()},
+                                allow_nan=False))
+        return str(p)
+    if p.suffix.lower() != ".csv":
+        raise InputError(f"--out {path}: use a .csv or .json file")
+    names = list(series)
+    head = [("t [s]" if k == "t" else f"{k} [{si.get(QUANTITY.get(k, ''), '-')}]")
+            for k in names]
+    cols = np.column_stack([np.asarray(series[k], dtype=float) for k in names])
+    np.savetxt(p, cols, delimiter=",", header=",".join(head), comments="", fmt="%.10g")
+    return str(p)
 
 
 def _s(x: float | None) -> str:
