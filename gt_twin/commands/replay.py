@@ -8,6 +8,7 @@ from typing import Any
 
 from gt_twin.commands._common import progress
 from gt_twin.errors import GtTwinError, InputError
+from gt_twin.units import hms, pct, utc
 
 NAME = "replay"
 HELP = "replay a plant bag through the twin (in-process; --ros: through a live twin node)"
@@ -66,13 +67,15 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     out = res.summary()
     lines = [f"replay {args.bag} ({args.mode} mode): {res.samples} input samples, "
              f"{res.measurements} measurements, {out['residuals']} residuals, real-time "
-             f"factor {res.realtime_factor:.0f}x"]
+             f"factor {res.realtime_factor:.0f}x",
+             f"  bag start {utc(res.start_ns / 1e9)}, {hms(res.duration_s)} long; times "
+             "below are seconds from the bag's start; residual = (measured - simulated) / "
+             "measured"]
     for ch, v in out["residual_rms"].items():
         det = out["detectors"][ch]
-        rms = f"{v:.3e}" if v is not None else "n/a"
-        lines.append(f"  {ch:4s} residual rms {rms}  detector max {det['max']}, "
+        lines.append(f"  {ch:4s} residual RMS {pct(v, 3):>9s}  detector max {det['max']}, "
                      f"{det['warn_s']:.0f} s WARN, {det['error_s']:.0f} s ERROR"
-                     + (f", first WARN at {det['first_warn_s']:.3f} s from the bag's start"
+                     + (f", first WARN at {hms(det['first_warn_s'])}"
                         if det["first_warn_s"] is not None else ""))
     if warning:
         lines.append(f"  WARNING: {warning}")

@@ -444,12 +444,6 @@ def _record(outs: _Outputs, rt: TwinRuntime, s: Stamped, names: Sequence[str],
 
 
 # ---------------------------------------------------------------------- report
-_UNITS = {"T3": ("T3 [degC]", lambda x: x - 273.15), "P3": ("P3 [kPa]", lambda x: x / 1e3),
-          "T7": ("T7 [degC]", lambda x: x - 273.15), "P7": ("P7 [kPa]", lambda x: x / 1e3),
-          "n": ("n [rpm]", lambda x: x * 30.0 / math.pi),
-          "Ngen": ("Ngen [MW]", lambda x: x / 1e6)}
-
-
 def plot_report(res: ReplayResult, path: Path) -> Path:
     """Measured vs simulated (left) and residual with WARN / ERROR spans (right)."""
     import matplotlib
@@ -457,24 +451,24 @@ def plot_report(res: ReplayResult, path: Path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    t = res.residual_ns / NS_PER_S
-    t = t - t[0] if t.size else t
+    from gt_twin.units import axis_label, to_display, utc
+
+    t = (res.residual_ns - res.start_ns) / NS_PER_S  # s from the bag's start, as the JSON
     nch = len(res.channels)
     fig, axes = plt.subplots(nch, 2, figsize=(13, 2.3 * nch),
                              sharex=True, squeeze=False)
     colours = {WARN: ("#f0c419", "WARN"), ERROR: ("#d62728", "ERROR"), -1: ("#bbbbbb",
                                                                             "paused")}
     for j, ch in enumerate(res.channels):
-        label, conv = _UNITS[ch]
         m = res.measured[:, j] if res.measured.size else np.zeros(0)
         r = res.residuals[:, j] if res.residuals.size else np.zeros(0)
         sim = m * (1.0 - r)
         ax, axr = axes[j]
-        ax.plot(t, conv(m), ".", ms=1.5, color="#1f77b4", label="measured")
-        ax.plot(t, conv(sim), "-", lw=1.0, color="#ff7f0e", label="simulated")
-        ax.set_ylabel(label)
-        axr.plot(t, r, "-", lw=0.7, color="#2ca02c")
-        axr.set_ylabel(f"residual {ch} [-]")
+        ax.plot(t, to_display(ch, m), ".", ms=1.5, color="#1f77b4", label="measured")
+        ax.plot(t, to_display(ch, sim), "-", lw=1.0, color="#ff7f0e", label="simulated")
+        ax.set_ylabel(axis_label(ch))
+        axr.plot(t, 100.0 * r, "-", lw=0.7, color="#2ca02c")
+        axr.set_ylabel(f"residual {ch} [%]")
         axr.axhline(0.0, color="k", lw=0.5)
         lv = res.levels[:, j] if res.levels.size else np.zeros(0, dtype=int)
         seen = set()
@@ -488,11 +482,12 @@ def plot_report(res: ReplayResult, path: Path) -> Path:
             ax.legend(loc="best", fontsize=8)
         if seen:
             axr.legend(loc="best", fontsize=8)
-    axes[-1][0].set_xlabel("plant time from the first residual [s]")
-    axes[-1][1].set_xlabel("plant time from the first residual [s]")
+    xl = f"time from the bag's start [s] (start {utc(res.start_ns / NS_PER_S)})"
+    axes[-1][0].set_xlabel(xl)
+    axes[-1][1].set_xlabel(xl)
     fig.suptitle(f"{Path(res.bag).name}: {res.model.upper()} twin ({res.mode} mode), "
                  f"{res.samples} input "
-                 f"samples, residual = (measured - simulated) / measured")
+                 f"samples, residual = (measured - simulated) / measured, in %")
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
