@@ -28,14 +28,25 @@ def _load(name: str):
     return mod
 
 
-def collect(quick: bool = False) -> dict:
+SECTIONS = ("steady solve", "feasible factor vectors", "ICV/CMF dynamics", "MIDBO run",
+            "twin runtime, node and replay")
+
+
+def collect(quick: bool = False, section=None) -> dict:
+    """All figures; ``section(name)`` (optional) is called before each of ``SECTIONS``."""
     from gt_twin.studies.benchmarking import feasible_fractions, steady_figures
 
+    tell = section or (lambda name: None)
+    tell(SECTIONS[0])
     steady = steady_figures()
+    tell(SECTIONS[1])
     feasible = feasible_fractions(n_vectors=1000)
+    tell(SECTIONS[2])
     dyn = _load("bench_dynamics").dynamics_figures(duration=60.0 if quick else 120.0,
                                                    repeats=3)
+    tell(SECTIONS[3])
     cal = _load("bench_calibration").calibration_figures(repeats=1 if quick else 3)
+    tell(SECTIONS[4])
     twin = _load("bench_twin").twin_figures(quick=quick)
     return {
         "steady_ms": steady["steady_cold_ms"],

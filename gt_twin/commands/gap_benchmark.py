@@ -17,8 +17,8 @@ import argparse
 import time
 from typing import Any
 
-from gt_twin.commands._common import progress
 from gt_twin.errors import InputError
+from gt_twin.progress import bar as progress_bar
 
 NAME = "gap-benchmark"
 HELP = "blind benchmark of the gap diagnosis (plant cases, truth kept apart, scored after)"
@@ -67,12 +67,12 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         if not 60.0 <= args.duration <= 7200.0:
             raise InputError(f"--duration {args.duration}: use 60-7200 s")
 
+        bar = progress_bar(total=args.cases, desc=NAME, unit="case")
+
         def report(r: dict) -> None:
-            ok = r["verdict"] == r["expected"] or (r["expected"] == "none"
-                                                   and r["verdict"] == "model_form")
-            mark = "ok " if ok else "BAD"
-            progress(f"gap-benchmark: case {r['case']:5d} {mark} expected {r['expected']:22s} "
-                     f"got {r['verdict']:22s} ({r['wall_s']:.1f} s)")
+            bar.update(1)
+            bar.write(f"gap-benchmark: case {r['case']:5d} {case_mark(r):13s} expected "
+                      f"{r['expected']:22s} got {r['verdict']:22s} ({r['wall_s']:.1f} s)")
 
         default = B.VARIANT_CLASSES if args.plant == "variant" else B.CLASSES
         classes = default if args.classes is None else tuple(
@@ -94,6 +94,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                             plant_mode=args.plant_mode)
         except ValueError as exc:
             raise InputError(str(exc)) from exc
+        finally:
+            bar.close()
     sc = B.score(folder)
     sc["ran"] = ran
     sc["wall_s"] = time.perf_counter() - t0
@@ -104,18 +106,31 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
              f"  top-1 accuracy {sc['top1_accuracy']:.1%} "
              f"(95 % CI {_ci(sc['top1_accuracy_ci95'])}; "
              f"target >= 90 %: {_mark(t['top1_accuracy'])}); on "
-             f"detectable cases {sc['top1_accuracy_detectable'] or 0:.1%} "
+             f"detectable cases {_pct(sc['top1_accuracy_detectable'])} "
              f"({sc['detectable_cases']} cases, "
              f"95 % CI {_ci(sc['top1_accuracy_detectable_ci95'])})",
-             f"  false alarms {fa if fa is not None else float('nan'):.1%} "
-             f"of {sc['none_cases']} effect-free cases (95 % upper bound "
-             f"{sc['false_alarm_upper95'] if fa is not None else float('nan'):.1%}; <= 5 %: "
-             f"{_mark(t['false_alarm_rate'])})",
+             (f"  false alarms {fa:.1%} of {sc['none_cases']} effect-free cases (95 % upper "
+              f"bound {sc['false_alarm_upper95']:.1%}; <= 5 %: "
+              f"{_mark(t['false_alarm_rate'])})" if fa is not None else
+              "  false alarms: not measured (no effect-free case among these)"),
              f"  median held-out shrinkage {_pct(sc['median_shrinkage'])} (>= 80 %: "
              f"{_mark(t['median_shrinkage'])})",
              B.markdown_table(sc)]
     sc["summary"] = "\n".join(lines)
     return sc
+
+
+def case_mark(r: dict) -> str:
+    """A finished case in words: ok, FALSE ALARM, MISS, or 'undetectable' when the oracle
+    (the true effect fitted with the diagnosis's own noise model) is not significant."""
+    if r["verdict"] == r["expected"] or (r["expected"] == "none"
+                                         and r["verdict"] == "model_form"):
+        return "ok"
+    if r["expected"] == "none":
+        return "FALSE ALARM"
+    if r.get("detectable") is False:
+        return "undetectable"
+    return "MISS"
 
 
 def _mark(t: dict) -> str:

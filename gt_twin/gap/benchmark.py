@@ -197,7 +197,7 @@ def run_case(cs: CaseSpec, out: Path, keep_bags: bool = False, workers: int = 1,
     if not keep_bags:
         shutil.rmtree(bag, ignore_errors=True)
     return {"case": cs.case, "verdict": res["verdict"], "expected": cs.expected,
-            "wall_s": time.perf_counter() - t0}
+            "detectable": bool(orc.get("detectable")), "wall_s": time.perf_counter() - t0}
 
 
 def _run_case_task(a: tuple) -> dict:
@@ -413,7 +413,7 @@ def run_variant_case(cs: VariantCase, out: Path, keep_bags: bool = False, worker
         shutil.rmtree(ref, ignore_errors=True)
         shutil.rmtree(bag, ignore_errors=True)
     return {"case": cs.case, "verdict": res["verdict"], "expected": cs.expected,
-            "wall_s": time.perf_counter() - t0}
+            "detectable": bool(orc.get("detectable")), "wall_s": time.perf_counter() - t0}
 
 
 def _run_variant_task(a: tuple) -> dict:
