@@ -116,12 +116,13 @@ def pct(x: float | None, digits: int = 2, sign: bool = False) -> str:
 
 def shrinkage_text(s: float | None, digits: int = 0) -> str:
     """A shrinkage (fraction of the systematic RMS removed) in words when it is not one:
-    negative -> ``'worse than no effect'`` (the fit raised the held-out RMS)."""
+    below -0.5 % -> ``'worse than no effect'`` (the fit raised the held-out RMS); a value
+    within 0.5 % of zero reads 0 %, one above 1 reads 100 %."""
     if s is None or not math.isfinite(s):
         return "n/a (no systematic part)"
-    if s < 0.0:
+    if s < -0.005:
         return "worse than no effect"
-    return pct(min(s, 1.0), digits)
+    return pct(min(max(s, 0.0), 1.0), digits)
 
 
 # ---------------------------------------------------------------------- times
@@ -204,3 +205,22 @@ def quantity_arg(quantity: str):
 
     parse.__name__ = quantity  # argparse names the type in its messages
     return parse
+
+
+# ---------------------------------------------------------------------- effect parameters
+# parameter name -> (unit, SI -> shown, digits); rates (``*_rate``, ``drift``) are %/h and
+# every other parameter a fraction shown in % (gt_twin.plant.effects: parameter units)
+_PARAM = {"tau": ("s", 1.0, 2), "freq": ("Hz", 1.0, 3), "dP": ("kPa", 1e-3, 3),
+          "humidity": ("g/kg", 1e3, 2), "offset": ("deg", 180.0 / math.pi, 3),
+          "phase": ("deg", 180.0 / math.pi, 1), "ratio": ("x the twin's", 1.0, 3)}
+
+
+def effect_param(name: str, value: float) -> str:
+    """An effect parameter with its unit: ``dW0 = 1.503 %``, ``tau = 5.40 s``."""
+    if name in _PARAM:
+        unit, k, d = _PARAM[name]
+    elif name.endswith("_rate") or name == "drift":
+        unit, k, d = "%/h", 100.0, 3
+    else:
+        unit, k, d = "%", 100.0, 3
+    return f"{name} = {value * k:.{d}f} {unit}"

@@ -13,10 +13,13 @@ also ``model_form``; ``reference`` (null without one, then ``reference_note``) h
 from __future__ import annotations
 
 import argparse
+from contextlib import ExitStack
 from typing import Any
 
 from gt_twin.commands._common import progress
 from gt_twin.errors import InputError
+from gt_twin.progress import ProgressExecutor
+from gt_twin.units import effect_param, pct, shrinkage_text
 
 NAME = "diagnose"
 HELP = "diagnose the sim-to-real gap of a plant bag (where, which effect, how far)"
@@ -31,7 +34,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="healthy bag of the same unit (repeatable): the twin is calibrated "
                         "on it and the diagnosis asks what changed since (model-form error "
                         "learned on it)")
-    p.add_argument("--report", default=None, help="write report.md and PNGs into this folder")
+    p.add_argument("--report", "--out", default=None, dest="report", metavar="DIR",
+                   help="write report.md and PNGs into this folder (--out: the same)")
     p.add_argument("--namespace", default=None, help="namespace of the plant topics")
     p.add_argument("--engine-config", default=None, help="engine YAML (default pg9171e.yaml)")
     p.add_argument("--model", choices=("icv", "cmf"), default="icv", help="dynamic model")
@@ -48,7 +52,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
-    from gt_twin.gap.diagnosis import Options, diagnose_bag
+    from gt_twin.gap.diagnosis import Options, diagnose_bag, make_pool
     from gt_twin.model.engine import Engine
     from gt_twin.plant.effects import EFFECTS
 
@@ -70,8 +74,12 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     if args.reference:
         progress(f"diagnose: reference {', '.join(args.reference)} (calibration + "
                  "model-form error)")
-    d = diagnose_bag(args.bag, args.correction, opt, Engine(args.engine_config),
-                     args.namespace, references=args.reference)
+    with ExitStack() as stack:
+        pool = (stack.enter_context(make_pool(opt.workers)) if opt.workers > 1 else None)
+        ex = ProgressExecutor(pool, desc="diagnose: candidate fits", unit="fit",
+                              label=lambda task: task[1].label)
+        d = diagnose_bag(args.bag, args.correction, opt, Engine(args.engine_config),
+                         args.namespace, references=args.reference, executor=ex)
     res = d.as_dict()
     if d.info.get("bag_warning"):
         progress(f"diagnose: WARNING {d.info['bag_warning']}")
@@ -88,19 +96,20 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     if d.info.get("bag_warning"):
         lines.append(f"  WARNING: {d.info['bag_warning']}")
     if best:
-        lines.append(f"  {best['label']}: " + ", ".join(f"{k} = {v:.4g}"
+        lines.append(f"  {best['label']}: " + ", ".join(effect_param(k, v)
                                                        for k, v in best["params"].items()))
         for c, v in best["per_channel"].items():
-            lines.append(f"    {c:4s} held-out RMS {v['rms_before']:.2e} -> "
-                         f"{v['rms_after']:.2e}")
+            lines.append(f"    {c:4s} held-out residual RMS {pct(v['rms_before'], 3):>9s} -> "
+                         f"{pct(v['rms_after'], 3):>9s} (noise {pct(v['noise'], 3)})")
     for s in d.ranking[:5]:
         sig = "significant" if d.is_significant(s) else "not significant"
-        lines.append(f"  {s.label:26s} dBIC {s.dbic:10.0f}  shrinkage {s.shrinkage:6.0%}  {sig}")
+        lines.append(f"  {s.label:26s} held-out BIC gain {-s.dbic:10.0f}  systematic RMS "
+                     f"removed {shrinkage_text(s.shrinkage):>20s}  {sig}")
     if d.reference is not None:
         cov, mf = d.reference["coverage"], d.reference["model_form"]
         lines.append(f"  reference: {len(d.reference['bags'])} bag(s); rows outside its "
                      f"coverage {cov['outside']:.0%}; model-form error largest in "
-                     f"{mf['largest']} ({mf['channels'][mf['largest']]['rms']:.2%} RMS)")
+                     f"{mf['largest']} ({mf['channels'][mf['largest']]['rms']:.3%} RMS)")
     lines += [f"  where: {x}" for x in d.where.get("summary", [])]
     res["summary"] = "\n".join(lines)
     return res

@@ -221,13 +221,56 @@ def within_noise(tests: dict[str, NoiseTest], alpha: float = ALPHA) -> bool:
     return not any(t.significant(a) for t in tests.values())
 
 
-def significant(s: Score, n_candidates: int, alpha: float = ALPHA) -> bool:
-    """A candidate that counts: LR test, materiality, held-out BIC and RMS, calibration."""
+@dataclass(frozen=True)
+class Check:
+    """One condition of :func:`significant`: its name, whether it passed, and in words."""
+
+    name: str
+    passed: bool
+    text: str
+
+
+def significance_checks(s: Score, n_candidates: int, alpha: float = ALPHA) -> list[Check]:
+    """The conditions a candidate must all pass to count (:func:`significant`), each with a
+    sentence saying what was measured against what it needs."""
     a_c = alpha / max(n_candidates, 1)
     gain = s.lr_train - s.dbic + s.n_params * math.log(max(s.n_test, 2))
-    return (s.p_train < a_c and s.material >= MATERIAL and s.dbic <= -DBIC_MIN
-            and s.shrinkage_raw > 0.0
-            and (s.lr_null is None or gain >= KAPPA * max(s.lr_null, 0.0)))
+    out = [
+        Check("training", s.p_train < a_c,
+              f"training fit better than chance: p = {s.p_train:.2g} (needs < {a_c:.2g})"
+              if s.p_train < a_c else
+              f"training fit no better than chance: p = {s.p_train:.2g} (needs < {a_c:.2g})"),
+        Check("material", s.material >= MATERIAL,
+              f"changes the prediction by {s.material:.2f} noise levels RMS (needs >= "
+              f"{MATERIAL:g})" if s.material >= MATERIAL else
+              f"changes the prediction by only {s.material:.2f} noise levels RMS (needs >= "
+              f"{MATERIAL:g}): negligible"),
+        Check("held-out BIC", s.dbic <= -DBIC_MIN,
+              f"held-out BIC {-s.dbic:.0f} lower than the twin as it is (needs >= "
+              f"{DBIC_MIN:g})" if s.dbic <= -DBIC_MIN else
+              (f"held-out BIC only {-s.dbic:.0f} lower (needs >= {DBIC_MIN:g})" if s.dbic < 0
+               else f"held-out BIC {s.dbic:.0f} higher than the twin as it is: the fit does "
+               "not carry over to held-out data")),
+        Check("held-out RMS", s.shrinkage_raw > 0.0,
+              f"held-out RMS {100 * s.shrinkage_raw:.2f} % lower" if s.shrinkage_raw > 0.0
+              else (f"held-out RMS {100 * -s.shrinkage_raw:.2f} % higher: worse than no effect"
+                    if s.shrinkage_raw < 0.0 else "held-out RMS unchanged")),
+    ]
+    if s.lr_null is not None:
+        need = KAPPA * max(s.lr_null, 0.0)
+        out.append(Check(
+            "effect-free replicates", gain >= need,
+            f"gains {gain:.0f} here, more than {KAPPA:g} x the {s.lr_null:.0f} the same fit "
+            "gains on effect-free copies of this bag" if gain >= need else
+            f"gains {gain:.0f} here, not {KAPPA:g} x the {s.lr_null:.0f} the same fit gains "
+            "on effect-free copies of this bag (needs >= "
+            f"{need:.0f}): it fits input noise, not an effect"))
+    return out
+
+
+def significant(s: Score, n_candidates: int, alpha: float = ALPHA) -> bool:
+    """A candidate that counts: LR test, materiality, held-out BIC and RMS, calibration."""
+    return all(c.passed for c in significance_checks(s, n_candidates, alpha))
 
 
 def verdict(ranking: list[Score], tests: dict[str, NoiseTest],

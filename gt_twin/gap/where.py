@@ -217,7 +217,7 @@ def gas_path(bag: BagData, R: np.ndarray, steady: np.ndarray, noise: NoiseModel,
 
 
 def summary(res: dict, tests: dict, noise: NoiseModel) -> list[str]:
-    """A few plain sentences on where the gap lies."""
+    """A few plain sentences on where the gap lies (residuals in % of the measured value)."""
     lines = []
     steady = res["regimes"]["steady"]
     big = sorted(noise.names, key=lambda c: -abs(steady[c]["mean_in_noise"] or 0.0))
@@ -226,13 +226,13 @@ def summary(res: dict, tests: dict, noise: NoiseModel) -> list[str]:
         tr = res["regimes"]["transient"][c]
         if st["mean"] is None:
             continue
-        lines.append(f"{c}: steady mean {st['mean']:+.2e} ({st['mean_in_noise']:+.1f} noise "
-                     f"levels), transient RMS {tr['rms'] or 0:.2e} vs noise "
-                     f"{noise.total[c]:.1e}")
+        lines.append(f"{c}: steady mean residual {100 * st['mean']:+.3f} % "
+                     f"({st['mean_in_noise']:+.1f} noise levels), transient RMS "
+                     f"{100 * (tr['rms'] or 0):.3f} % vs noise {100 * noise.total[c]:.3f} %")
     for c, t in tests.items():
         if t["trend_se"] and abs(t["trend_per_h"]) > 4 * t["trend_se"]:
-            lines.append(f"{c}: trend {t['trend_per_h']:+.2e}/h "
-                         f"(+-{t['trend_se']:.1e}, GLS)")
+            lines.append(f"{c}: trend {100 * t['trend_per_h']:+.3f} %/h "
+                         f"(+- {100 * t['trend_se']:.3f} %/h, GLS)")
     for c in noise.names:
         b = res["derivatives"][c]["best"]
         tau = res["derivatives"][c]["equivalent_lag_s"]
@@ -243,7 +243,7 @@ def summary(res: dict, tests: dict, noise: NoiseModel) -> list[str]:
     comps = res["gas_path"].get("components") or []
     if comps and res["gas_path"].get("significant"):
         c0 = comps[0]
-        ch = ", ".join(f"{k} {v:+.2%} +- {c0['std_error'][k]:.2%}"
+        ch = ", ".join(f"{k} {v:+.3%} +- {c0['std_error'][k]:.3%}"
                        for k, v in c0["change"].items())
         lines.append(f"gas-path analysis: {c0['component']} ({ch}) explains "
                      f"{c0['explained']:.0%} of the steady pattern")
