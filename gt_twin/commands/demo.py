@@ -46,6 +46,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     from gt_twin.commands._common import progress
     from gt_twin.model.correction import CorrectionFactors
     from gt_twin.twin.replay import replay
+    from gt_twin.units import effect_param, shrinkage_text
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -113,15 +114,15 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
               f"- held-out objective F: current {outcome.heldout_current}, "
               f"new {outcome.heldout_new}",
               f"- record: `{outcome.record_path}`" if outcome.accepted else "- no record written",
-              "", "| factor | value |", "|---|---|"]
+              "", "| factor | value (multiplier, -) |", "|---|---|"]
     factors = outcome.factors.as_dict() if outcome.factors else {}
-    lines += [f"| {k} | {v:.5f} |" for k, v in factors.items()]
+    lines += [f"| {k} | {v:.5f} |" for k, v in factors.items()]  # multipliers [-]
     lines += ["", "## Sim-to-real gap (default factors; `gt-twin diagnose`)", "",
               f"- verdict: **{gap.verdict}** — {gap.reason}"]
     if gap_best:
         lines.append(f"- {gap_best['label']}: " + ", ".join(
-            f"{k} = {v:.4g}" for k, v in gap_best["params"].items()) +
-            f"; held-out systematic residual removed: {gap_best['shrinkage']:.0%}")
+            effect_param(k, v) for k, v in gap_best["params"].items()) +
+            f"; held-out systematic residual removed: {shrinkage_text(gap_best['shrinkage'])}")
         lines += ["", "| channel | held-out RMS before (%) | after (%) |", "|---|---|---|"]
         lines += [f"| {c} | {100 * v['rms_before']:.3f} | {100 * v['rms_after']:.3f} |"
                   for c, v in gap_best["per_channel"].items()]
@@ -143,7 +144,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                                             for c in MEASURED)) if sa else
         f"  calibration not accepted: {outcome.reason}",
         f"sim-to-real gap: {gap.verdict}" + (
-            f" ({gap_best['label']}, shrinkage {gap_best['shrinkage']:.0%})" if gap_best
+            f" ({gap_best['label']}, shrinkage {shrinkage_text(gap_best['shrinkage'])})" if gap_best
             else ""),
         f"report: {report}"])
     return {"report": str(report), "bag": str(bag), "mode": mode, "before": sb, "after": sa,

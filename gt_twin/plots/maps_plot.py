@@ -42,28 +42,32 @@ def plot_compressor_map(engine: Engine, path: Path, operating: list[SteadyResult
     lines = compressor_lines(engine)
     allpts = np.vstack(list(lines.values()))
     sc = ax.scatter(allpts[:, 0], allpts[:, 1], c=allpts[:, 2], s=4, cmap="viridis")
-    for N, arr in lines.items():
-        ax.plot(arr[:, 0], arr[:, 1], "k-", lw=0.8)
+    igv = engine.design["IGV"]
+    for k, (N, arr) in enumerate(lines.items()):
+        ax.plot(arr[:, 0], arr[:, 1], "k-", lw=0.8,
+                label="speed line (number: corrected speed / design)" if k == 0 else None)
         ax.annotate(f"{N:.2f}", arr[-1, :2], fontsize=7, xytext=(3, 3),
                     textcoords="offset points")
     surge = np.array([arr[-1, :2] for arr in lines.values()])
     ax.plot(surge[:, 0], surge[:, 1], "r--", lw=1.2, label="surge line (beta = 1)")
-    for b_idx in (10, 20, 30):
+    for k, b_idx in enumerate((10, 20, 30)):
         pts = np.array([arr[b_idx, :2] for arr in lines.values()])
-        ax.plot(pts[:, 0], pts[:, 1], ":", color="grey", lw=0.7)
+        ax.plot(pts[:, 0], pts[:, 1], ":", color="grey", lw=0.7,
+                label="constant beta 0.25 / 0.5 / 0.75 (map coordinate)" if k == 0 else None)
     ax.plot(engine.design["W2"], engine.design["piC"], "r*", ms=12, label="design point")
     if operating:
         op = np.array([(r.stations["Wc2"], r.stations["piC"]) for r in operating
                        if r.converged])
         ax.plot(op[:, 0], op[:, 1], "o-", color="tab:orange", ms=4,
-                label="part-load operating line (IGV closing;\nlines drawn at design IGV)")
+                label=f"part-load operating line (IGV closing from {igv:.2f} deg;\n"
+                      "the speed lines are those of the design IGV)")
     for label, tr in (trajectories or {}).items():
         ax.plot(tr[:, 0], tr[:, 1], lw=1.5, label=label)
-    fig.colorbar(sc, ax=ax, label="isentropic efficiency")
+    fig.colorbar(sc, ax=ax, label="isentropic efficiency [-]")
     ax.set_xlabel("corrected mass flow W2 sqrt(T2/T2des)/(P2/P2des) [kg/s]")
     ax.set_ylabel("pressure ratio piC [-]")
-    ax.set_title(f"PG9171E compressor map (IGV {engine.design['IGV']:.2f} deg, scaled)")
-    ax.legend(fontsize=8, loc="lower right")
+    ax.set_title(f"PG9171E compressor map, scaled; speed lines at the design IGV {igv:.2f} deg")
+    ax.legend(fontsize=7.5, loc="upper left")
     ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
@@ -116,7 +120,7 @@ def plot_sweeps(engine: Engine, part: list[SteadyResult], ambient: list[tuple[fl
     t = [T0 - 273.15 for T0, r in ambient if r.converged]
     p = [r.inputs["Ngen"] / 1e6 for _, r in ambient if r.converged]
     a2.plot(t, p, "o-", color="tab:red")
-    a2.set_xlabel("ambient temperature [degC]")
+    a2.set_xlabel("ambient temperature [°C]")
     a2.set_ylabel("base-load output [MW]")
     a2.set_title("ambient sweep (constant firing temperature)")
     for a in (a1, a2):
