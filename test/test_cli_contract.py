@@ -25,17 +25,21 @@ def _run(argv, capsys):
     ["steady", "--json", "--tol", "-1"],
     ["steady", "--json", "--tol", "nan"],
     ["steady", "--json", "--nosuchflag"],
+    ["steady", "--json", "--IGV", "1.0"],            # degrees or radians? (a unit is needed)
+    ["steady", "--json", "--T0", "15"],              # reads as degC, not K
+    ["steady", "--json", "--IGV", "77.79furlong"],   # unknown unit
+    ["simulate", "--json", "--step", "IGV:-2"],      # a bare angle step
 ])
 def test_errors_keep_one_json_object(argv, capsys):
     rc, out, err = _run(argv, capsys)
     assert rc == 2
     obj = json.loads(out)  # exactly one JSON object, nothing else on stdout
-    assert obj["error"] and obj["command"] in ("steady", "calibrate")
+    assert obj["error"] and obj["command"] in ("steady", "calibrate", "simulate")
     assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
 
 
 def test_nonconvergence_exits_3_with_partial_result(capsys):
-    rc, out, err = _run(["steady", "--json", "--mode", "island", "--IGV", "1.0"], capsys)
+    rc, out, err = _run(["steady", "--json", "--mode", "island", "--IGV", "1.0rad"], capsys)
     assert rc == 3
     obj = json.loads(out)
     assert obj["converged"] is False and "did not converge" in obj["error"]
