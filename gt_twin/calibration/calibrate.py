@@ -409,18 +409,19 @@ def markdown_summary(method: str, table8: dict, table9: dict, before: dict, afte
     m = method.lower()
     paper = paper and tuple(channels) == MEASURED
     p8 = PAPER_TABLE8[m]
-    lines = [f"Table 8 ({m.upper()}): objective F", "",
+    lines = [f"Table 8 ({m.upper()}): objective F (Eq. 14, dimensionless)", "",
              "| indicator | ours | paper |", "|---|---|---|"]
     for i, k in enumerate(("best", "mean", "std")):
         lines.append(f"| {k} | {_fmt(table8[k])} | {_fmt(p8[i]) if paper else '-'} |")
-    lines += ["", f"Table 9 ({m.upper()}): |relative error| per target, ours / paper", "",
+    lines += ["", f"Table 9 ({m.upper()}): |relative error| per target as a fraction (the "
+              "paper's unit: 0.01 = 1 %), ours / paper", "",
               "| target | best | mean | std |", "|---|---|---|---|"]
     for ch in channels:
         ours, pp = table9[ch], PAPER_TABLE9[m].get(ch, (math.nan,) * 3)
         cells = [f"{_fmt(ours[k])} / {_fmt(pp[i]) if paper else '-'}"
                  for i, k in enumerate(("best", "mean", "std"))]
         lines.append(f"| {ch} | " + " | ".join(cells) + " |")
-    lines += ["", "Table 10: relative error before / after correction, percent", "",
+    lines += ["", "Table 10: relative error before / after correction, in %", "",
               "| target | ours before | ours after search | ours after polish "
               "| paper before | paper after |", "|---|---|---|---|---|---|"]
     for ch in channels:

@@ -310,6 +310,13 @@ def _why(d: Diagnosis) -> list[str]:
     else:
         L.append("- The residuals pass the noise tests (bias, trend, variance, blocks) and "
                  "no candidate is significant.")
+    others = [x for x in d.ranking if x is not s and d.is_significant(x)]
+    if s is not None and others:
+        nxt = min(others, key=lambda x: x.bic)
+        L.append(f"- The other {len(others)} significant candidate"
+                 f"{'s fit' if len(others) > 1 else ' fits'} the held-out data worse: the next, "
+                 f"`{nxt.label}`, has a held-out BIC {nxt.bic - s.bic:.0f} higher and removes "
+                 f"{shrinkage_text(nxt.shrinkage)} of the systematic RMS.")
     if first is not None and first is not s and not d.is_significant(first):
         L.append(f"- Ranked first by held-out BIC, `{first.label}` does not count: "
                  f"{_checks(d, first, failed_only=True)}.")
@@ -324,10 +331,15 @@ def _table(d: Diagnosis, rows: list[Score], why_head: str, failed_only: bool,
     pos = {id(s): k for k, s in enumerate(d.ranking, 1)}
     L = [f"| BIC rank | candidate | parameters | held-out BIC gain | systematic RMS removed "
          f"| {why_head} |", "|---|---|---|---|---|---|"]
+    v = d.identified
     for s in rows:
-        mark = " **(verdict)**" if s is d.identified else ""
+        mark = " **(verdict)**" if s is v else ""
+        why = _checks(d, s, failed_only, most)
+        if not failed_only and v is not None and s is not v:
+            why = (f"passes every condition; held-out BIC {s.bic - v.bic:.0f} above the "
+                   f"verdict's, {shrinkage_text(s.shrinkage)} of the systematic RMS removed")
         L.append(f"| {pos[id(s)]} | {s.label}{mark} | {_params(s.params)} | {-s.dbic:.0f} | "
-                 f"{shrinkage_text(s.shrinkage)} | {_checks(d, s, failed_only, most)} |")
+                 f"{shrinkage_text(s.shrinkage)} | {why} |")
     return L
 
 
@@ -335,7 +347,7 @@ def markdown(d: Diagnosis, figures: dict[str, str]) -> str:
     i = d.info
     t0 = _start_s(d)
     L = [f"# Gap diagnosis: {Path(i['source']).name or i['source']}", "",
-         f"## Verdict: `{d.verdict}`", "", f"{d.reason[:1].upper()}{d.reason[1:]}.", "",
+         f"## Verdict: `{d.verdict}`", "", f"{d.reason}.", "",
          "Why:", "", *_why(d), "",
          "Do the analyses agree?", "", *[f"- {x}" for x in agreement(d)], "",
          *([f"**Warning:** {i['bag_warning']}.", ""] if i.get("bag_warning") else []),
@@ -402,7 +414,8 @@ def markdown(d: Diagnosis, figures: dict[str, str]) -> str:
     comps = gp.get("components") or []
     if comps and gp.get("significant"):
         L += ["", "Gas-path analysis of the steady mean residual (change of the correction "
-              f"factors, single component; chi2 of the mean = {gp.get('chi2_mean', 0):.0f}):",
+              f"factors, single component; chi2 of the mean = {gp.get('chi2_mean', 0):.0f}; "
+              "ordered by the fit's chi2, with a cost for each added factor):",
               "", "| component | change +- s.e. | share of the pattern explained |",
               "|---|---|---|"]
         for c in comps:

@@ -235,11 +235,12 @@ def significance_checks(s: Score, n_candidates: int, alpha: float = ALPHA) -> li
     sentence saying what was measured against what it needs."""
     a_c = alpha / max(n_candidates, 1)
     gain = s.lr_train - s.dbic + s.n_params * math.log(max(s.n_test, 2))
+    p = f"= {s.p_train:.2g}" if s.p_train > 0.0 else "< 1e-300"
     out = [
         Check("training", s.p_train < a_c,
-              f"training fit better than chance: p = {s.p_train:.2g} (needs < {a_c:.2g})"
+              f"training fit better than chance: p {p} (needs < {a_c:.2g})"
               if s.p_train < a_c else
-              f"training fit no better than chance: p = {s.p_train:.2g} (needs < {a_c:.2g})"),
+              f"training fit no better than chance: p {p} (needs < {a_c:.2g})"),
         Check("material", s.material >= MATERIAL,
               f"changes the prediction by {s.material:.2f} noise levels RMS (needs >= "
               f"{MATERIAL:g})" if s.material >= MATERIAL else
