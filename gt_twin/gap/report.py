@@ -112,7 +112,7 @@ def plot_residuals(d: Diagnosis, path: Path) -> Path:
 
 def plot_ranking(d: Diagnosis, path: Path) -> Path:
     """Bars in the verdict's reading order (top: first read); colour = what the verdict used."""
-    rk = reading_order(d)[:14]
+    rk = reading_order(d)[:16]
     labels = [s.label for s in rk][::-1]
     gain = [-s.dbic for s in rk][::-1]  # signed: a worse held-out fit is negative
     shr = [s.shrinkage for s in rk][::-1]
@@ -130,6 +130,8 @@ def plot_ranking(d: Diagnosis, path: Path) -> Path:
     fig, (a, b) = plt.subplots(1, 2, figsize=(11, 0.42 * len(rk) + 1.9), sharey=True)
     a.barh(labels, gain, color=col, edgecolor=edge, linewidth=1.5)
     a.set_xscale("symlog", linthresh=DBIC_MIN)
+    a.set_xlim(1.5 * min(min(gain, default=0.0), -DBIC_MIN),
+               2.0 * max(max(gain, default=0.0), 10 * DBIC_MIN))
     a.axvline(0.0, color="k", lw=0.6)
     a.axvline(DBIC_MIN, color="tab:red", lw=0.8, ls="--", label=f"needed: {DBIC_MIN:g}")
     a.legend(fontsize=8, loc="lower right")
