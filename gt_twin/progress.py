@@ -9,6 +9,7 @@ tick a bar. Without tqdm (it is a dependency, so only in a broken install) bars 
 
 from __future__ import annotations
 
+import shutil
 import sys
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import Executor, Future
@@ -75,8 +76,10 @@ def bar(total: int | None = None, desc: str = "", unit: str = "it") -> Any:
         from tqdm import tqdm
     except ImportError:  # pragma: no cover - tqdm is an install requirement
         return _NoBar()
+    # a terminal that reports a 0 x 0 size (some ptys) would hide tqdm's bar
+    size = shutil.get_terminal_size((100, 24))
     return tqdm(total=total, desc=desc, unit=unit, file=sys.stderr, leave=False,
-                dynamic_ncols=True)
+                ncols=min(size.columns, 120), nrows=size.lines)
 
 
 def iterate(items: Iterable[Any], total: int | None = None, desc: str = "",
