@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import argparse
-import sys
 from typing import Any
+
+from gt_twin.progress import bar as progress_bar
 
 NAME = "bench-optimizers"
 HELP = "reproduce Table 6: DE, DBO and MIDBO on the benchmark functions F1-F6"
@@ -66,27 +67,17 @@ def parse_variant(spec: str) -> tuple[str, tuple[str, dict[str, Any]]]:
     return label.strip(), (alg.strip().upper(), opts)
 
 
-def _progress_bar(total_hint: int | None = None) -> Any:
-    """A tqdm bar on stderr, or a no-op when tqdm is missing."""
-    try:
-        from tqdm import tqdm
-    except ImportError:  # pragma: no cover
-        return None
-    return tqdm(total=total_hint, file=sys.stderr, desc=NAME, unit="run", leave=False)
-
-
 def run(args: argparse.Namespace) -> dict:
     from gt_twin.calibration.table6 import markdown_table, run_table6
 
     funcs = [f for f in args.functions.split(",") if f.strip()] if args.functions else None
     algs = tuple(a.strip().upper() for a in args.algorithms.split(",") if a.strip())
     variants = dict(parse_variant(v) for v in args.variant)
-    bar = _progress_bar()
+    bar = progress_bar(desc=NAME, unit="run")
 
     def progress(done: int, total: int) -> None:
-        if bar is not None:
-            bar.total = total
-            bar.update(done - bar.n)
+        bar.total = total
+        bar.update(done - bar.n)
 
     try:
         res = run_table6(
@@ -105,7 +96,6 @@ def run(args: argparse.Namespace) -> dict:
             variants=variants,
         )
     finally:
-        if bar is not None:
-            bar.close()
+        bar.close()
     res["summary"] = markdown_table(res)
     return res

@@ -13,11 +13,11 @@ term (default map, except ``none`` for one point in island mode, the paper's exp
 from __future__ import annotations
 
 import argparse
-import sys
 from typing import Any
 
 from gt_twin.commands._common import progress
 from gt_twin.errors import InputError
+from gt_twin.progress import bar as progress_bar
 
 NAME = "calibrate"
 HELP = "model correction: DE / DBO / MIDBO on Table 7 (Tables 8-10), CSV or bag steady points"
@@ -83,14 +83,6 @@ def _weights(text: str | None, mode: str = "grid") -> dict[str, float] | None:
     return out
 
 
-def _bar(total: int) -> Any:
-    try:
-        from tqdm import tqdm
-    except ImportError:  # pragma: no cover
-        return None
-    return tqdm(total=total, file=sys.stderr, desc=NAME, unit="run", leave=False)
-
-
 def run(args: argparse.Namespace) -> dict:
     from gt_twin.calibration import calibrate as cal
     from gt_twin.calibration import points as pts
@@ -119,12 +111,11 @@ def run(args: argparse.Namespace) -> dict:
         data, source = pts.table7_point(eng), "table7"
     single = len(data) == 1
     runs = args.runs if args.runs is not None else (30 if single else 1)
-    bar = _bar(runs)
+    bar = progress_bar(total=runs, desc=NAME, unit="run")
 
     def on_run(k: int, res: Any) -> None:
-        if bar is not None:
-            bar.update(1)
-            bar.set_postfix(F=f"{res.f:.3g}")
+        bar.update(1)
+        bar.set_postfix(F=f"{res.f:.3g}")
 
     kw = dict(engine=eng, method=args.optimizer, runs=runs, iters=args.iters, pop=args.pop,
               seed=args.seed, do_polish=not args.no_polish,
@@ -138,8 +129,7 @@ def run(args: argparse.Namespace) -> dict:
             result = cal.calibrate_multipoint(data, holdout=args.holdout, **kw)
             result["summary"] = _multipoint_summary(result)
     finally:
-        if bar is not None:
-            bar.close()
+        bar.close()
     result["source"] = source
     if read is not None:
         result["read"], result["read_warning"] = read, warning

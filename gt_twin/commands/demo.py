@@ -73,10 +73,14 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     else:
         progress(f"[3/5] calibration not accepted: {outcome.reason}")
     progress(f"[4/5] sim-to-real gap of {bag} (default factors)")
-    from gt_twin.gap.diagnosis import Options, diagnose_bag
+    from gt_twin.gap.diagnosis import Options, diagnose_bag, make_pool
     from gt_twin.gap.report import write_report
+    from gt_twin.progress import ProgressExecutor
 
-    gap = diagnose_bag(bag, options=Options(mode=mode))
+    opt = Options(mode=mode)
+    with make_pool(opt.workers) as pool:
+        gap = diagnose_bag(bag, options=opt, executor=ProgressExecutor(
+            pool, desc="demo: candidate fits", unit="fit", label=lambda task: task[1].label))
     gap_files = write_report(gap, out / "gap")
     gap_best = gap.how_far()
     progress("[5/5] steady state at the paper's Table 7 inputs and the maps")
