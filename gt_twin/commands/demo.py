@@ -46,7 +46,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     from gt_twin.commands._common import progress
     from gt_twin.model.correction import CorrectionFactors
     from gt_twin.twin.replay import replay
-    from gt_twin.units import effect_param, shrinkage_text
+    from gt_twin.units import effect_param, hms, shrinkage_text, utc
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -94,8 +94,10 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     sa = after.summary() if after else None
     lines = [
         "# gt_twin demo", "",
-        f"Bag: `{bag}` ({sb['samples']} measurement samples), replayed in-process through the "
-        f"ICV twin at {sb['realtime_factor']:.0f}x real time.", "",
+        f"Bag: `{bag}` ({sb['samples']} measurement samples, {hms(sb['duration_s'])} from "
+        f"{utc(before.start_ns / 1e9)}), replayed in-process through the ICV twin at "
+        f"{sb['realtime_factor']:.0f}x real time. Times below are seconds from the bag's "
+        "start.", "",
         "## Residual RMS (% of the measured value)", "",
         "| twin | " + " | ".join(MEASURED) + " |", "|---|" + "---|" * len(MEASURED),
         _rms_line("default factors", sb["residual_rms"], MEASURED),
