@@ -309,9 +309,15 @@ def _why(d: Diagnosis) -> list[str]:
                      "leaves residuals that are not noise: no library effect explains them.")
         else:
             L.append("- No candidate is significant, but the residuals fail the noise tests.")
+    elif d.verdict == "model_form":
+        L.append("- No candidate is significant on the residuals left after the reference's "
+                 "model-form error; the calibrated twin's own residuals are not noise, but "
+                 "they are the reference's at the same operating points (section Reference): "
+                 "structural error of the twin, present before, not a change.")
     else:
-        L.append("- The residuals pass the noise tests (bias, trend, variance, blocks) and "
-                 "no candidate is significant.")
+        left = " left after the reference's model-form error" if d.reference else ""
+        L.append(f"- The residuals{left} pass the noise tests (bias, trend, variance, "
+                 "blocks) and no candidate is significant.")
     others = [x for x in d.ranking if x is not s and d.is_significant(x)]
     if s is not None and others:
         nxt = min(others, key=lambda x: x.bic)
