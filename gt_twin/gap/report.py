@@ -29,7 +29,16 @@ import numpy as np  # noqa: E402
 
 from gt_twin.gap.data import MEASURED  # noqa: E402
 from gt_twin.gap.diagnosis import Diagnosis  # noqa: E402
-from gt_twin.gap.scoring import DBIC_MIN, Score, significance_checks  # noqa: E402
+from gt_twin.gap.scoring import (  # noqa: E402
+    ALPHA,
+    BLOCK_S,
+    DBIC_MIN,
+    MATERIAL_TEST,
+    VAR_MATERIAL,
+    NoiseTest,
+    Score,
+    significance_checks,
+)
 from gt_twin.gap.stats import rolling_mean  # noqa: E402
 from gt_twin.gap.where import CHI2_GPA  # noqa: E402
 from gt_twin.units import effect_param, hms, pct, shrinkage_text, utc  # noqa: E402
@@ -291,6 +300,22 @@ def agreement(d: Diagnosis) -> list[str]:
     return L
 
 
+def _failed_noise_tests(d: Diagnosis) -> str:
+    """Which channel fails which noise test (scoring.NoiseTest.significant), in words."""
+    a = ALPHA / (3 * max(len(d.tests), 1))
+    out = []
+    for c, t in d.tests.items():
+        nt = NoiseTest(**t)
+        if (nt.p_level < a and nt.size >= MATERIAL_TEST):
+            out.append(f"{c} bias or trend of {nt.size:.1f} noise levels (p = {nt.p_level:.2g})")
+        if nt.p_var < a and nt.var_ratio >= VAR_MATERIAL:
+            out.append(f"{c} variance {nt.var_ratio:.2f} x the noise's (p = {nt.p_var:.2g})")
+        if nt.p_block < a and nt.block_ratio >= VAR_MATERIAL:
+            out.append(f"{c} {BLOCK_S:g} s block means {nt.block_ratio:.2f} x the noise's "
+                       f"(low-frequency structure, p = {nt.p_block:.2g})")
+    return "; ".join(out)
+
+
 def _why(d: Diagnosis) -> list[str]:
     """The verdict's grounds, in words."""
     L = []
@@ -308,7 +333,8 @@ def _why(d: Diagnosis) -> list[str]:
                      f"{shrinkage_text(sig[0].shrinkage)} of the held-out systematic RMS and "
                      "leaves residuals that are not noise: no library effect explains them.")
         else:
-            L.append("- No candidate is significant, but the residuals fail the noise tests.")
+            L.append("- No candidate is significant, but the residuals fail the noise tests: "
+                     f"{_failed_noise_tests(d) or 'see the tests in the JSON'}.")
     elif d.verdict == "model_form":
         L.append("- No candidate is significant on the residuals left after the reference's "
                  "model-form error; the calibrated twin's own residuals are not noise, but "
