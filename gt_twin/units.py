@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 import re
+from collections.abc import Callable
 from datetime import datetime, timezone
 
 RPM_PER_RAD_S = 30.0 / math.pi
@@ -193,7 +194,7 @@ def parse_quantity(text: str, quantity: str, *, delta: bool = False) -> float:
     return v
 
 
-def quantity_arg(quantity: str):
+def quantity_arg(quantity: str) -> Callable[[str], float]:
     """An argparse ``type=`` that parses a value of ``quantity`` with its unit (to SI)."""
     import argparse
 

@@ -48,7 +48,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="turbine-outlet volume, m3 (ICV)")
     parser.add_argument("--every", type=int, default=1,
                         help="keep every N-th sample in the output series (default 1)")
-    parser.add_argument("--plot", default=None, metavar="FILE", help="PNG of n, T7 and inputs")
+    parser.add_argument("--plot", default=None, metavar="FILE",
+                        help="PNG of Ngen (grid) or n (island), T7 and the input steps")
     parser.add_argument("--series", action="store_true",
                         help="put the time series (SI) into the JSON (left out by default: "
                              "~1.8 MB for 60 s at 0.01 s)")
@@ -241,17 +242,18 @@ def _plot(path: str, out: dict, kind: str, steps: list) -> str:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from gt_twin.units import RPM_PER_RAD_S
+    from gt_twin.units import axis_label, to_display
 
+    top = "Ngen" if "Ngen" in out else "n"  # grid mode: n is held, the power responds
     fig, ax = plt.subplots(3, 1, figsize=(7, 7.5), sharex=True)
-    ax[0].plot(out["t"], out["n"] * RPM_PER_RAD_S)
-    ax[0].set_ylabel("n [rpm]")
-    ax[1].plot(out["t"], out["T7"] - 273.15)
-    ax[1].set_ylabel("T7 [°C]")
+    ax[0].plot(out["t"], to_display(top, out[top]))
+    ax[0].set_ylabel(axis_label(top))
+    ax[1].plot(out["t"], to_display("T7", out["T7"]))
+    ax[1].set_ylabel(axis_label("T7"))
     for ch, _, _ in steps:
         u = out["inputs"][ch]
-        ax[2].plot(out["t"], u / u[0], label=ch)
-    ax[2].set_ylabel("input / initial [-]")
+        ax[2].plot(out["t"], 100.0 * (u / u[0] - 1.0), label=ch)
+    ax[2].set_ylabel("input change from the trim [%]")
     ax[2].set_xlabel("t [s]")
     ax[2].legend()
     for a in ax:
