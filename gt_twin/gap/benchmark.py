@@ -618,12 +618,17 @@ def markdown_table(sc: dict) -> str:
     for k, n in sc["per_class_cases"].items():
         v = ", ".join(f"{a} {b}" for a, b in sorted(sc["confusion"][k].items(),
                                                     key=lambda x: -x[1]))
-        L.append(f"| {k} | {n} | {sc['per_class_detectable'][k]} | "
-                 f"{sc['per_class_accuracy'][k]:.0%} | {v} |")
+        det = sc["per_class_detectable"][k]
+        acc = f"{sc['per_class_accuracy'][k]:.0%}" + (
+            " (no case detectable)" if det == 0 and k != "none" else "")
+        L.append(f"| {k} | {n} | {det} | {acc} | {v} |")
     L += ["", "| target | value | pass |", "|---|---|---|"]
     for k, t in sc["targets"].items():
         v = t["value"]
-        vs = f"{v:.1%}" if isinstance(v, float) else str(v)
+        vs = f"{v:.1%}" if isinstance(v, float) else ("not measured" if v is None else str(v))
         ok = "n/a" if v is None else ("yes" if t["pass"] else "NO")
-        L.append(f"| {k} ({t['target']}) | {vs} | {ok} |")
+        tg = t["target"]
+        if isinstance(tg, float):
+            tg = f"{'<=' if k == 'false_alarm_rate' else '>='} {tg:.0%}"
+        L.append(f"| {k} ({tg}) | {vs} | {ok} |")
     return "\n".join(L)
