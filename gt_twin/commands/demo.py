@@ -46,6 +46,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     from gt_twin.commands._common import progress
     from gt_twin.model.correction import CorrectionFactors
     from gt_twin.twin.replay import replay
+    from gt_twin.units import effect_param, hms, shrinkage_text, utc
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -72,10 +73,14 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     else:
         progress(f"[3/5] calibration not accepted: {outcome.reason}")
     progress(f"[4/5] sim-to-real gap of {bag} (default factors)")
-    from gt_twin.gap.diagnosis import Options, diagnose_bag
+    from gt_twin.gap.diagnosis import Options, diagnose_bag, make_pool
     from gt_twin.gap.report import write_report
+    from gt_twin.progress import ProgressExecutor
 
-    gap = diagnose_bag(bag, options=Options(mode=mode))
+    opt = Options(mode=mode)
+    with make_pool(opt.workers) as pool:
+        gap = diagnose_bag(bag, options=opt, executor=ProgressExecutor(
+            pool, desc="demo: candidate fits", unit="fit", label=lambda task: task[1].label))
     gap_files = write_report(gap, out / "gap")
     gap_best = gap.how_far()
     progress("[5/5] steady state at the paper's Table 7 inputs and the maps")
@@ -89,8 +94,10 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     sa = after.summary() if after else None
     lines = [
         "# gt_twin demo", "",
-        f"Bag: `{bag}` ({sb['samples']} measurement samples), replayed in-process through the "
-        f"ICV twin at {sb['realtime_factor']:.0f}x real time.", "",
+        f"Bag: `{bag}` ({sb['samples']} measurement samples, {hms(sb['duration_s'])} from "
+        f"{utc(before.start_ns / 1e9)}), replayed in-process through the ICV twin at "
+        f"{sb['realtime_factor']:.0f}x real time. Times below are seconds from the bag's "
+        "start.", "",
         "## Residual RMS (% of the measured value)", "",
         "| twin | " + " | ".join(MEASURED) + " |", "|---|" + "---|" * len(MEASURED),
         _rms_line("default factors", sb["residual_rms"], MEASURED),
@@ -113,15 +120,15 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
               f"- held-out objective F: current {outcome.heldout_current}, "
               f"new {outcome.heldout_new}",
               f"- record: `{outcome.record_path}`" if outcome.accepted else "- no record written",
-              "", "| factor | value |", "|---|---|"]
+              "", "| factor | value (multiplier, -) |", "|---|---|"]
     factors = outcome.factors.as_dict() if outcome.factors else {}
-    lines += [f"| {k} | {v:.5f} |" for k, v in factors.items()]
+    lines += [f"| {k} | {v:.5f} |" for k, v in factors.items()]  # multipliers [-]
     lines += ["", "## Sim-to-real gap (default factors; `gt-twin diagnose`)", "",
               f"- verdict: **{gap.verdict}** — {gap.reason}"]
     if gap_best:
         lines.append(f"- {gap_best['label']}: " + ", ".join(
-            f"{k} = {v:.4g}" for k, v in gap_best["params"].items()) +
-            f"; held-out systematic residual removed: {gap_best['shrinkage']:.0%}")
+            effect_param(k, v) for k, v in gap_best["params"].items()) +
+            f"; held-out systematic residual removed: {shrinkage_text(gap_best['shrinkage'])}")
         lines += ["", "| channel | held-out RMS before (%) | after (%) |", "|---|---|---|"]
         lines += [f"| {c} | {100 * v['rms_before']:.3f} | {100 * v['rms_after']:.3f} |"
                   for c, v in gap_best["per_channel"].items()]
@@ -143,7 +150,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                                             for c in MEASURED)) if sa else
         f"  calibration not accepted: {outcome.reason}",
         f"sim-to-real gap: {gap.verdict}" + (
-            f" ({gap_best['label']}, shrinkage {gap_best['shrinkage']:.0%})" if gap_best
+            f" ({gap_best['label']}, shrinkage {shrinkage_text(gap_best['shrinkage'])})" if gap_best
             else ""),
         f"report: {report}"])
     return {"report": str(report), "bag": str(bag), "mode": mode, "before": sb, "after": sa,
