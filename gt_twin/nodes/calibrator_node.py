@@ -8,7 +8,13 @@ shared by the runs remembers what was read), and on acceptance pushes the new fa
 one ``<target_node>/set_parameters_atomically`` call (``correction.<factor>``), waits until
 the twin's latched ``twin/correction`` shows them, and only then writes the calibration
 record. The outcome of the last run: ``calibrator/status`` (latched
-diagnostic_msgs/DiagnosticStatus) and ``/diagnostics``. See docs/calibrator.md.
+diagnostic_msgs/DiagnosticStatus) and ``/diagnostics``.
+
+A managed (lifecycle) node: ``configure`` loads the engine and reads the calibration record
+and creates the clients of the twin, ``activate`` starts the run timer and lets
+``~/recalibrate`` start runs (refused otherwise), ``deactivate`` stops them (a run in
+progress finishes but pushes nothing), ``cleanup`` releases the engine and the bag cache.
+``autostart`` (default true) configures and activates at start. See docs/calibrator.md.
 """
 
 from __future__ import annotations
@@ -38,7 +44,7 @@ from rcl_interfaces.msg import (
 from rcl_interfaces.srv import GetParameters, SetParametersAtomically
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.qos_overriding_options import QoSOverridingOptions
 from rclpy.validate_topic_name import validate_topic_name
@@ -58,8 +64,9 @@ from gt_twin.calibration.runtime import (
     factors_from_values,
     loss_note,
 )
-from gt_twin.errors import ConfigError, InputError
+from gt_twin.errors import ConfigError, GtTwinError, InputError
 from gt_twin.model.correction import FACTOR_NAMES, CorrectionFactors
+from gt_twin.nodes.lifecycle import guard_change_state, lifecycle_state
 from gt_twin.twin.monitoring import ERROR, LEVEL_NAMES, OK, WARN
 
 RuntimeFactory = Callable[[CalibratorConfig, Any], CalibratorRuntime]
@@ -71,6 +78,8 @@ BIG = 1.0e9
 
 # name -> (default, type, description, range (lo, hi) or None)
 PARAMETERS: dict[str, tuple[Any, int, str, tuple[float, float] | None]] = {
+    "autostart": (True, _B, "configure and activate at start (lifecycle); false: stay "
+                  "unconfigured until ~/change_state (a lifecycle manager) says so", None),
     "bag_path": ("bags", _S, "folder that `ros2 bag record -s mcap` writes into (or one bag)",
                  None),
     "bag_namespace": ("*", _S, "namespace of the plant topics in the bags; '*' any", None),
@@ -200,16 +209,22 @@ def _correction_topic(target: str) -> str:
     return f"{ns}/twin/correction" if ns or target.startswith("/") else "twin/correction"
 
 
-class CalibratorNode(Node):
+SUCCESS = TransitionCallbackReturn.SUCCESS
+FAILURE = TransitionCallbackReturn.FAILURE
+
+
+class CalibratorNode(LifecycleNode):
     """Runs recalibrations off the executor thread and pushes accepted factors to the twin.
 
-    ``runtime_factory(config, engine)`` builds the runtime of a run (tests inject one);
-    ``**kwargs`` go to :class:`rclpy.node.Node` (context, namespace, parameter_overrides).
+    ``runtime_factory(config, engine)`` builds the runtime of a run (tests inject one; the
+    engine is then not loaded at configure); ``**kwargs`` go to :class:`rclpy.node.Node`
+    (context, namespace, parameter_overrides). Lifecycle: see the module docstring.
     """
 
     def __init__(self, node_name: str = "calibrator_node", *,
                  runtime_factory: RuntimeFactory | None = None, **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
+        guard_change_state(self)
         for name, (default, ptype, text, rng) in PARAMETERS.items():
             self.declare_parameter(name, default, _descriptor(name, ptype, text, rng))
         try:
@@ -226,12 +241,8 @@ class CalibratorNode(Node):
         self._last = RunStatus()  # the last finished run
         self._active: RunStatus | None = None  # the run in progress
         self._closing = False
-        record = Path(self.get_parameter("record_path").value)
-        self._calibrated_at, note = check_record(record)
-        if note:
-            self.get_logger().error(note)
-            self._last = RunStatus(code="record_unreadable", level=WARN, reason=note,
-                                   record_path=str(record))
+        self._calibrated_at: float | None = None
+        self.configure_error = ""
         # twin/correction of the target as last received: (sequence number, {factor: value})
         self._corr = threading.Condition()
         self._corr_seq, self._corr_values = 0, {}
@@ -244,17 +255,96 @@ class CalibratorNode(Node):
             qos_overriding_options=QoSOverridingOptions.with_default_policies())
         self.create_service(Trigger, "~/recalibrate", self._on_recalibrate)
         self._get_client = self._set_client = None
-        self._make_clients(self.get_parameter("target_node").value)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)  # timers: not sim time
         self._run_timer = self._diag_timer = None
         self._reset_timers()
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._parameters_set)
+        if self.get_parameter("autostart").value:
+            if self.trigger_configure() != SUCCESS:
+                super().destroy_node()
+                raise ConfigError(self.configure_error or "configure failed")
+            self.trigger_activate()
+        else:
+            self._publish_status()
+
+    @property
+    def lifecycle_state(self) -> str:
+        """The lifecycle state's label: unconfigured, inactive, active, finalized, ..."""
+        return lifecycle_state(self)
+
+    @property
+    def engine(self) -> Any:
+        """The engine loaded at configure (None when unconfigured or a factory is used)."""
+        return self._engine[1] if self._engine else None
+
+    # ------------------------------------------------------------------ lifecycle
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Read the calibration record, load the engine, create the twin's clients."""
+        self.configure_error = ""
+        record = Path(self.get_parameter("record_path").value)
+        self._calibrated_at, note = check_record(record)
+        if note:
+            self.get_logger().error(note)
+            self._last = RunStatus(code="record_unreadable", level=WARN, reason=note,
+                                   record_path=str(record))
+        if self._factory is None and self._engine is None:
+            cfg = self._config()
+            try:
+                from gt_twin.model.engine import Engine
+
+                self._engine = (cfg.engine_config, Engine(cfg.engine_config or None))
+            except (GtTwinError, OSError, ValueError) as exc:
+                self.configure_error = f"engine_config: {exc}"
+                self.get_logger().error(f"configure failed: {self.configure_error}")
+                return FAILURE
+        self._make_clients(self.get_parameter("target_node").value)
+        self._publish_status()
+        return super().on_configure(state)
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Start the run timer; ~/recalibrate starts runs from now on."""
+        ret = super().on_activate(state)
+        self._reset_timers()
         self._publish_status()
         self.get_logger().info(
             f"calibrating {self.get_parameter('target_node').value} from "
             f"{self.get_parameter('bag_path').value} every "
             f"{self.get_parameter('period').value:g} s (0: on ~/recalibrate only)")
+        return ret
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Stop the run timer; a run in progress finishes without pushing anything."""
+        ret = super().on_deactivate(state)
+        self._reset_timers()
+        self._publish_status()
+        self.get_logger().info("inactive: no runs (a run in progress pushes nothing)")
+        return ret
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Release the engine, the bag cache and the twin's clients."""
+        self._release()
+        self._publish_status()
+        return super().on_cleanup(state)
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._release()
+        return super().on_shutdown(state)
+
+    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._release()
+        return SUCCESS  # -> unconfigured
+
+    def _release(self) -> None:
+        for client in (self._get_client, self._set_client):
+            if client is not None:
+                self.destroy_client(client)
+        if self._corr_sub is not None:
+            self.destroy_subscription(self._corr_sub)
+        self._get_client = self._set_client = self._corr_sub = None
+        self._engine = None
+        self._cache = BagCache()
+        self._reset_timers()
 
     # ------------------------------------------------------------------ parameters
     def _config(self, overrides: Sequence[Any] = ()) -> CalibratorConfig:
@@ -288,7 +378,7 @@ class CalibratorNode(Node):
 
     def _parameters_set(self, params: list[Any]) -> None:
         names = {p.name for p in params}
-        if "target_node" in names:
+        if "target_node" in names and self._get_client is not None:  # configured
             self._make_clients(self.get_parameter("target_node").value)
         if names & {"period", "diagnostics_period"}:
             self._reset_timers()
@@ -321,8 +411,10 @@ class CalibratorNode(Node):
             if timer is not None:
                 self.destroy_timer(timer)
         period = float(self.get_parameter("period").value)
+        active = self.lifecycle_state == "active"
         self._run_timer = (self.create_timer(period, lambda: self.start_run("timer"),
-                                             clock=self._steady) if period > 0.0 else None)
+                                             clock=self._steady)
+                           if period > 0.0 and active else None)
         self._diag_timer = self.create_timer(
             float(self.get_parameter("diagnostics_period").value), self.publish_diagnostics,
             clock=self._steady)
@@ -336,6 +428,10 @@ class CalibratorNode(Node):
 
     def start_run(self, trigger: str) -> tuple[bool, str]:
         """Start a run on the worker thread; (False, why) when busy or misconfigured."""
+        state = self.lifecycle_state
+        if state != "active":
+            return False, (f"not started: the calibrator is {state} (lifecycle); activate "
+                           "it through ~/change_state")
         with self._lock:
             active = self._active
             if self.busy and active is not None:
@@ -387,7 +483,11 @@ class CalibratorNode(Node):
                 outcome = runtime.run_once(current, write=False)
                 status = self._status_of(status, outcome)
                 status = replace(status, factors=tuple(current.as_dict().items()))
-                if outcome.accepted:
+                if outcome.accepted and self.lifecycle_state != "active":
+                    status = replace(status, code="inactive", level=WARN, accepted=False,
+                                     reason="the node was deactivated during the run: "
+                                            "factors not pushed, no record written")
+                elif outcome.accepted:
                     status = self._apply(status, runtime, outcome, current, target, timeout,
                                          verify_timeout)
         except Exception as exc:  # noqa: BLE001 - the worker must always report
@@ -584,7 +684,16 @@ class CalibratorNode(Node):
             "mode": str(self.get_parameter("mode").value),
         }
         message = s.reason if active is None else f"run {active.run} running; last: {s.reason}"
-        return DiagnosticStatus(level=bytes([s.level]),
+        state = self.lifecycle_state
+        kv["lifecycle_state"] = state
+        level = s.level
+        if state != "active":  # the lifecycle state first, then the last run
+            level = max(level, WARN)
+            message = (f"{state} (lifecycle): no runs until activated through "
+                       f"~/change_state; last: {message}")
+            if self.configure_error:
+                level, message = ERROR, f"configure failed: {self.configure_error}"
+        return DiagnosticStatus(level=bytes([level]),
                                 name=f"{self.get_fully_qualified_name()}: calibration",
                                 message=message, hardware_id=self._hardware_id(),
                                 values=[KeyValue(key=k, value=v) for k, v in kv.items()])
@@ -618,6 +727,9 @@ def main(args: list[str] | None = None) -> None:
         raise SystemExit(f"calibrator_node: invalid parameters: {exc}") from exc
     finally:
         if node is not None:
+            with contextlib.suppress(Exception):  # lifecycle shutdown (on_shutdown)
+                if node.lifecycle_state in ("unconfigured", "inactive", "active"):
+                    node.trigger_shutdown()
             node.destroy_node()
         rclpy.try_shutdown()
 

@@ -8,7 +8,11 @@ unit runs under its namespace::
 
     ros2 run gt_twin twin_node --ros-args -r __ns:=/unit1 --params-file config/twin.yaml
 
-See docs/twin.md for topics, QoS, parameters and diagnostics.
+A managed (lifecycle) node, the nav2 way: ``configure`` loads the engine, the calibration
+and the model kernels; ``activate`` subscribes to the plant and enables the twin/* publishers;
+``deactivate`` stops that data path; ``cleanup`` releases the model. ``autostart`` (default
+true) runs configure + activate at start. See docs/twin.md for topics, QoS, parameters,
+lifecycle and diagnostics.
 """
 
 from __future__ import annotations
@@ -33,7 +37,7 @@ from rcl_interfaces.msg import (
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.parameter import Parameter
 from rclpy.qos import (
     DurabilityPolicy,
@@ -49,7 +53,8 @@ from gt_twin.errors import GtTwinError
 from gt_twin.model.correction import BOUNDS, FACTOR_NAMES, CorrectionFactors
 from gt_twin.model.engine import Engine
 from gt_twin.model.layout import P_INDEX
-from gt_twin.twin.monitoring import ERROR, OK, STALE, DetectorConfig
+from gt_twin.nodes.lifecycle import guard_change_state, lifecycle_state
+from gt_twin.twin.monitoring import ERROR, OK, STALE, WARN, DetectorConfig
 from gt_twin.twin.runtime import (
     NS_PER_S,
     TOPIC_CORRECTION,
@@ -136,24 +141,40 @@ def stamp_ns(msg: JointState) -> int:
 
 STEADY = ClockType.STEADY_TIME
 _POLICY_NAMES = {int(k): k.name for k in QoSPolicyKind}
+SUCCESS = TransitionCallbackReturn.SUCCESS
+FAILURE = TransitionCallbackReturn.FAILURE
 
 
-class TwinNode(Node):
+def _exit_text(exc: BaseException) -> str:
+    """The one-line message of a configuration error (SystemExit carries it as ``code``)."""
+    return str(exc.code if isinstance(exc, SystemExit) else exc)
+
+
+class TwinNode(LifecycleNode):
     """The twin node; ``**kwargs`` go to :class:`rclpy.node.Node` (context, namespace, ...).
 
-    With ``defer_start`` the constructor only declares parameters, sizes the engine and
-    starts the publishers and the /diagnostics timer (STALE "warming up"); :meth:`start`
-    then builds the runtime, loads (first time: compiles) the model kernels and subscribes
-    to the plant. :func:`main` calls :meth:`start` on the main thread while the executor
-    already spins in another, so /diagnostics flows during the compilation and SIGINT at
-    any moment ends cleanly. Without ``defer_start`` the constructor calls :meth:`start`.
+    Lifecycle (docs/twin.md): the constructor declares the parameters, creates the twin/*
+    publishers (lifecycle publishers: silent unless active), ``/diagnostics`` (reports in
+    every state) and the lifecycle services ``~/change_state``, ``~/get_state``, ...;
+    ``on_configure`` loads the engine, the calibration and the model kernels (the first
+    time after an install: compiles them), ``on_activate`` subscribes to the plant.
+
+    :meth:`start` = configure + activate; the constructor calls it when the ``autostart``
+    parameter is true (default) unless ``defer_start``: :func:`main` then calls it in a
+    worker thread while the executor already spins, so /diagnostics flows during the
+    compilation and SIGINT at any moment ends cleanly.
     """
 
     def __init__(self, node_name: str = "twin_node", *, defer_start: bool = False,
                  **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
         self.runtime: TwinRuntime | None = None
-        self._starting_since = time.monotonic()
+        self.engine: Engine | None = None
+        self._subs: list[Any] = []
+        self._configuring_since: float | None = None  # monotonic s, while on_configure runs
+        self.configure_error = ""  # why the last configure failed ('' none)
+        self._starting = False  # start() is configuring
+        guard_change_state(self)
         self._declare_parameters()
         self._factors = CorrectionFactors(**{n: self._p(f"correction.{n}")
                                              for n in FACTOR_NAMES})
@@ -161,7 +182,7 @@ class TwinNode(Node):
         self._qos_lock = threading.Lock()
         opts = QoSOverridingOptions.with_default_policies
         self._pub = {
-            topic: self.create_publisher(
+            topic: self.create_lifecycle_publisher(
                 JointState, topic, qos, qos_overriding_options=opts(),
                 event_callbacks=PublisherEventCallbacks(
                     incompatible_qos=lambda st, t=topic: self._incompatible(t, st, "offered")))
@@ -180,25 +201,108 @@ class TwinNode(Node):
         self._was_stale = False
         self._seen: dict[str, int] = {}
         self.warm_up_s = float("nan")
-        if not defer_start:
+        if not defer_start and self._p("autostart"):
             self.start()
 
     @property
     def started(self) -> bool:
-        """True once :meth:`start` finished (the model runs, the plant is subscribed)."""
-        return self.runtime is not None
+        """True once the node is active (the model runs, the plant is subscribed)."""
+        return self.lifecycle_state == "active"
+
+    @property
+    def lifecycle_state(self) -> str:
+        """The lifecycle state's label: unconfigured, inactive, active, finalized, ..."""
+        return lifecycle_state(self)
 
     def start(self) -> None:
-        """Build the runtime, load (or compile) the model kernels, subscribe to the plant."""
+        """What ``autostart`` does: configure (unless configured) and activate. A failed
+        transition raises SystemExit with the one-line reason."""
+        if self.lifecycle_state == "unconfigured":
+            self._configuring_since = time.monotonic()
+            self._starting = True
+            try:
+                ok = self.trigger_configure() == SUCCESS
+            finally:
+                self._starting = False
+            if not ok:
+                raise SystemExit(self.configure_error or "twin_node: configure failed")
+        if self.lifecycle_state == "inactive" and self.trigger_activate() != SUCCESS:
+            raise SystemExit("twin_node: activate failed")
+
+    # ------------------------------------------------------------------ lifecycle
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Load the engine, the calibration and the model kernels (no plant data yet)."""
         t0 = time.monotonic()
+        self._configuring_since = self._configuring_since or t0
+        self.configure_error = ""
         self.get_logger().info("loading the model kernels (the first start after an install "
-                               "or a model change compiles them: ~30-60 s)")
-        self._declare_engine_parameters()
-        runtime = self._make_runtime()
-        runtime.warm_up()
+                               "or a model change compiles them unless `gt-twin warmup` "
+                               "ran: ~30-60 s)")
+        try:
+            self._reload_calibration()
+            self._declare_engine_parameters()
+            runtime = self._make_runtime()
+            runtime.warm_up()
+        except (SystemExit, GtTwinError, OSError, ValueError) as exc:
+            self.configure_error = _exit_text(exc)
+            if not self._starting:  # start() raises it as the process's one error line
+                self.get_logger().error(f"configure failed: {self.configure_error}")
+            self.engine = None
+            return FAILURE
+        finally:
+            self._configuring_since = None
         self.warm_up_s = time.monotonic() - t0
         self._seen = dict(runtime.counters)
         self.runtime = runtime
+        self.get_logger().info(
+            f"configured: {type(runtime.model).__name__} model loaded in "
+            f"{self.warm_up_s:.1f} s")
+        return super().on_configure(state)
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Enable the twin/* publishers, then subscribe to the plant."""
+        ret = super().on_activate(state)  # the lifecycle publishers
+        if ret != SUCCESS:
+            return ret
+        self._subscribe()
+        self._publish_correction()
+        rt = self.runtime
+        self.get_logger().info(
+            f"{type(rt.model).__name__} twin ready ({rt.mode} mode, dstep "
+            f"{rt.model.dstep:g} s, factors from {rt.calibration.source}; model kernels "
+            f"loaded in {self.warm_up_s:.1f} s); waiting for plant/inputs"
+            + (" and the shaft speed n on plant/measurements" if rt.grid else ""))
+        return SUCCESS
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Stop the data path: unsubscribe from the plant, silence twin/*."""
+        self._unsubscribe()
+        self.get_logger().info("inactive: plant unsubscribed, twin/* silent (model kept)")
+        return super().on_deactivate(state)
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Release the runtime and the engine (a new configure reloads the calibration)."""
+        self._release()
+        self.get_logger().info("cleaned up: model released")
+        return super().on_cleanup(state)
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._release()
+        self._timer.cancel()  # finalized: no more /diagnostics from this node
+        return super().on_shutdown(state)
+
+    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.get_logger().error(f"lifecycle error from state {state.label}; model released")
+        self._release()
+        return SUCCESS  # -> unconfigured
+
+    def _release(self) -> None:
+        self._unsubscribe()
+        self.runtime = None
+        self.engine = None
+
+    def _subscribe(self) -> None:
+        """The plant subscriptions (the data path)."""
         # messages the middleware reports lost (where the RMW supports the event) are
         # counted; the runtime also counts holes in the plant stamps (docs/twin.md).
         # qos_overriding_options: e.g. -p qos_overrides./unit1/plant/inputs.subscription.
@@ -207,23 +311,25 @@ class TwinNode(Node):
         for topic, cb, lost in (("plant/inputs", self._on_inputs, "dds_lost_inputs"),
                                 ("plant/measurements", self._on_measurements,
                                  "dds_lost_measurements")):
-            self.create_subscription(
+            self._subs.append(self.create_subscription(
                 JointState, topic, cb, PLANT_QOS, qos_overriding_options=opts(),
                 event_callbacks=SubscriptionEventCallbacks(
                     message_lost=lambda st, k=lost: self._lost(k, st),
                     incompatible_qos=lambda st, t=topic: self._incompatible(t, st,
-                                                                           "requested")))
-        self._publish_correction()
-        rt = self.runtime
-        self.get_logger().info(
-            f"{type(rt.model).__name__} twin ready ({rt.mode} mode, dstep "
-            f"{rt.model.dstep:g} s, factors from {rt.calibration.source}; model kernels "
-            f"loaded in {self.warm_up_s:.1f} s); waiting for plant/inputs"
-            + (" and the shaft speed n on plant/measurements" if rt.grid else ""))
+                                                                           "requested"))))
+
+    def _unsubscribe(self) -> None:
+        subs, self._subs = self._subs, []
+        for sub in subs:
+            self.destroy_subscription(sub)
 
     # ------------------------------------------------------------------ parameters
     def _declare_parameters(self) -> None:
         dp = self.declare_parameter
+        dp("autostart", True, ParameterDescriptor(
+            type=ParameterType.PARAMETER_BOOL, read_only=True, description=(
+                "configure and activate at start (lifecycle); false: stay unconfigured "
+                "until ~/change_state (a lifecycle manager) says so")))
         dp("model", "icv", _str("dynamic model: 'icv' (inter-component volumes) or 'cmf'",
                                 constraints="icv | cmf"))
         dp("mode", "grid", _str(
@@ -274,15 +380,42 @@ class TwinNode(Node):
             else:
                 dp(f"detector.{key}", float(default), _float(desc, rng[0], rng[1], ro))
 
+    def _reload_calibration(self) -> None:
+        """Re-read ``calibration_file`` at configure: the factors whose parameters still
+        hold the file's previous values follow the file; parameters set since stay."""
+        cal = self.get_parameter("calibration_file").value
+        if not cal:
+            return
+        try:
+            base, info = load_calibration(cal)
+        except (GtTwinError, OSError, ValueError) as exc:
+            raise SystemExit(f"twin_node: calibration_file: {exc}") from None
+        follow = [Parameter(f"correction.{n}", value=float(getattr(base, n)))
+                  for n in FACTOR_NAMES
+                  if self._p(f"correction.{n}") == getattr(self._file_factors, n)
+                  and getattr(base, n) != getattr(self._file_factors, n)]
+        self._file_factors, self._calibration = base, info
+        if follow:
+            self._reverting = True  # not a user change: no runtime request, no check
+            try:
+                self.set_parameters(follow)
+            finally:
+                self._reverting = False
+        self._factors = CorrectionFactors(**{n: self._p(f"correction.{n}")
+                                             for n in FACTOR_NAMES})
+
     def _declare_engine_parameters(self) -> None:
         """Size the engine (its first use compiles numba kernels) and declare the parameters
-        whose defaults come from it; called by :meth:`start`."""
-        dp = self.declare_parameter
+        whose defaults come from it (once); called by :meth:`on_configure`."""
         try:
             self.engine = Engine(self.get_parameter("engine_config").value or None)
         except GtTwinError as exc:
             raise SystemExit(f"twin_node: engine_config: {exc}") from exc
         e = self.engine
+
+        def dp(name: str, value: float, desc: ParameterDescriptor) -> None:
+            if not self.has_parameter(name):
+                self.declare_parameter(name, value, desc)
         dp("dstep", float(e.dstep), _float("integration step, s", 1e-4, 1.0, True))
         dp("J", float(e.p[P_INDEX["J"]]), _float("rotor inertia, kg m^2", 1.0, 1e6, True))
         dp("V4", float(e.p[P_INDEX["V4"]]), _float("combustor volume (ICV), m^3", 0.01, 1e5,
@@ -357,9 +490,13 @@ class TwinNode(Node):
                                    or any(p.name == "stale_timeout" for p in params)):
             return SetParametersResult(successful=True)
         if self.runtime is None:
+            if self._configuring_since is not None:
+                return SetParametersResult(successful=False, reason=(
+                    "the twin is starting (loading the model kernels); try again when "
+                    "/diagnostics no longer reports 'warming up'"))
             return SetParametersResult(successful=False, reason=(
-                "the twin is starting (loading the model kernels); try again when "
-                "/diagnostics no longer reports 'warming up'"))
+                f"the twin is {self.lifecycle_state} (no model loaded); configure it "
+                "first (lifecycle ~/change_state)"))
         try:
             factors = self._factors.replace(**factor_changes) if factor_changes else None
             if detector_changes:
@@ -427,14 +564,16 @@ class TwinNode(Node):
         return ns if ns else self.get_clock().now().nanoseconds  # unset stamp: receive time
 
     def _on_inputs(self, msg: JointState) -> None:
-        assert self.runtime is not None
+        if self.runtime is None:  # released under a callback already queued
+            return
         out = self.runtime.on_inputs(self._stamp(msg), msg.name, msg.position,
                                      time.monotonic())
         self._publish(out)
         self._log_events()
 
     def _on_measurements(self, msg: JointState) -> None:
-        assert self.runtime is not None
+        if self.runtime is None:
+            return
         self._publish(self.runtime.on_measurements(self._stamp(msg), msg.name, msg.position,
                                                    time.monotonic()))
 
@@ -483,19 +622,46 @@ class TwinNode(Node):
             message="; ".join(events.values()) if events else "no QoS-incompatible peer seen",
             hardware_id=hw, values=[KeyValue(key=k, value=v) for k, v in events.items()])
 
+    def _lifecycle_status(self) -> DiagnosticStatus | None:
+        """The single ``<node>: model`` status when the data path does not run (warming up,
+        unconfigured, configure failed, inactive); None when active."""
+        state = self.lifecycle_state
+        since = self._configuring_since
+        if since is not None:  # on_configure is loading / compiling the model kernels
+            level, key = STALE, "warming_up"
+            text = (f"warming up: loading the model kernels for "
+                    f"{time.monotonic() - since:.0f} s (the first start after an install or "
+                    "a model change compiles them, ~30 s, unless `gt-twin warmup` ran)")
+        elif state == "active" and self.runtime is not None:
+            return None
+        elif self.configure_error:
+            level, key = ERROR, "configure_failed"
+            text = f"unconfigured: configure failed: {self.configure_error}"
+        elif state == "inactive":
+            level, key = WARN, "inactive"
+            text = ("inactive (lifecycle): model loaded, data path stopped (plant not "
+                    "subscribed, twin/* silent); activate it through ~/change_state")
+        else:
+            level, key = WARN, state
+            text = (f"{state} (lifecycle): no model loaded; configure and activate it "
+                    "through ~/change_state")
+        ns = self.get_namespace().strip("/")
+        values = [KeyValue(key="state", value=key), KeyValue(key="lifecycle_state",
+                                                              value=state)]
+        if self.runtime is not None:
+            values += [KeyValue(key=k, value=str(v)) for k, v in self.runtime.counters.items()]
+        return DiagnosticStatus(
+            level=bytes([level]), name=f"{self.get_fully_qualified_name()}: model",
+            message=text, hardware_id=self._p("hardware_id") or ns or "gt_twin",
+            values=values)
+
     def _on_timer(self) -> None:
         msg = DiagnosticArray()
         msg.header.stamp = self._wall.now().to_msg()
         rt = self.runtime
-        if rt is None:  # start() is loading / compiling the model kernels
-            ns = self.get_namespace().strip("/")
-            since = time.monotonic() - self._starting_since
-            msg.status = [DiagnosticStatus(
-                level=bytes([STALE]), name=f"{self.get_fully_qualified_name()}: model",
-                message=f"warming up: loading the model kernels for {since:.0f} s (the first "
-                        "start after an install or a model change compiles them, ~30 s)",
-                hardware_id=self._p("hardware_id") or ns or "gt_twin",
-                values=[KeyValue(key="state", value="warming_up")])]
+        idle = self._lifecycle_status()
+        if idle is not None or rt is None:
+            msg.status = [idle] if idle is not None else []
             self._diag_pub.publish(msg)
             return
         now = time.monotonic()
@@ -512,7 +678,8 @@ class TwinNode(Node):
 
 def main(args: list[str] | None = None) -> None:
     """Run one twin. The executor spins on the main thread from the start (/diagnostics
-    says "warming up") while a worker thread loads the model (:meth:`TwinNode.start`), so
+    says "warming up") while a worker thread configures and activates the node
+    (:meth:`TwinNode.start`, when ``autostart``; else a lifecycle manager drives it), so
     SIGINT at any moment after ``rclpy.init`` exits 0 without a traceback."""
     import os
     import sys
@@ -533,8 +700,9 @@ def main(args: list[str] | None = None) -> None:
         node = TwinNode(defer_start=True)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        worker = threading.Thread(target=start, daemon=True, name="twin-start")
-        worker.start()
+        if node.get_parameter("autostart").value:
+            worker = threading.Thread(target=start, daemon=True, name="twin-start")
+            worker.start()
         while rclpy.ok() and not failure:
             executor.spin_once(timeout_sec=0.2)
         if failure:
@@ -548,6 +716,10 @@ def main(args: list[str] | None = None) -> None:
         with contextlib.suppress(Exception):
             if executor is not None:
                 executor.shutdown(timeout_sec=1.0)
+        with contextlib.suppress(Exception):  # lifecycle shutdown transition (on_shutdown)
+            if node is not None and node.lifecycle_state in ("unconfigured", "inactive",
+                                                             "active"):
+                node.trigger_shutdown()
         with contextlib.suppress(Exception):
             if node is not None:
                 node.destroy_node()
