@@ -5,12 +5,13 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint bench clean
+.PHONY: demo test lint bench clean warmup
 
 $(STAMP): setup.py requirements-ros.txt requirements-dev.txt
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -r requirements-ros.txt -r requirements-dev.txt -e .
+	$(VENV)/bin/gt-twin warmup   # compile the numba kernels once: nodes then start in seconds
 	touch $(STAMP)
 
 demo: $(STAMP)
@@ -18,6 +19,9 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(PY) -m pytest -q test; rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 1; fi; exit $$rc
+
+warmup: $(STAMP)   # again after a model change (the cache is keyed on the model sources)
+	$(VENV)/bin/gt-twin warmup
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .

@@ -4,10 +4,14 @@ The ROS 2 client libraries are *not* in ``install_requires``: on a real Jazzy sy
 come from the distribution, on a plain machine from ``requirements-ros.txt`` (PyPI wheels).
 """
 
+import os
+import subprocess
 import sys
 from glob import glob
 
 from setuptools import find_packages, setup
+from setuptools.command.develop import develop
+from setuptools.command.install import install
 
 PACKAGE = "gt_twin"
 
@@ -15,6 +19,39 @@ PACKAGE = "gt_twin"
 # <prefix>/lib/gt_twin (setup.cfg); the wrapper in <prefix>/bin puts `gt-twin` on PATH there.
 # pip builds wheels instead (console scripts already land on PATH), so it gets no wrapper.
 _COLCON = bool({"install", "develop"} & set(sys.argv[1:]))
+
+
+def _warm_up(site: str) -> None:
+    """Pre-fill numba's kernel cache of the package installed in ``site`` (`gt-twin warmup`,
+    ~1-2 min of compilation once), so the nodes' first start takes seconds, not ~30-60 s.
+    GT_TWIN_SKIP_WARMUP=1 skips it; a failure only warns (the first start then compiles)."""
+    if os.environ.get("GT_TWIN_SKIP_WARMUP", "").strip() not in ("", "0"):
+        print("gt_twin: GT_TWIN_SKIP_WARMUP set: numba cache not pre-filled")
+        return
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+        p for p in (site, os.environ.get("PYTHONPATH", "")) if p)}
+    print(f"gt_twin: gt-twin warmup (compiling the model kernels into {site})", flush=True)
+    rc = subprocess.call([sys.executable, "-m", "gt_twin.cli", "warmup"], env=env)
+    if rc:
+        print(f"gt_twin: warning: gt-twin warmup failed (rc {rc}); the first node start "
+              "compiles the kernels")
+
+
+class _InstallWithWarmup(install):
+    """colcon's `setup.py install`, then the warm-up of the installed copy."""
+
+    def run(self) -> None:
+        super().run()
+        _warm_up(os.path.abspath(self.install_lib))
+
+
+class _DevelopWithWarmup(develop):
+    """colcon --symlink-install's `setup.py develop`, then the warm-up of the source tree."""
+
+    def run(self) -> None:
+        super().run()
+        if not self.uninstall:
+            _warm_up(os.path.dirname(os.path.abspath(__file__)))
 
 setup(
     name=PACKAGE,
@@ -48,6 +85,8 @@ setup(
     maintainer_email="gt-twin@example.invalid",
     description="Digital twin of a GE PG9171E heavy-duty gas turbine (CMF/ICV, MIDBO, ROS 2).",
     license="Apache-2.0",
+    cmdclass=({"install": _InstallWithWarmup, "develop": _DevelopWithWarmup} if _COLCON
+              else {}),
     entry_points={
         "console_scripts": [
             "gt-twin = gt_twin.cli:main",

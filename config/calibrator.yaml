@@ -4,6 +4,7 @@
 # Units SI, times in s, errors as fractions. See docs/calibrator.md.
 /**:
   ros__parameters:
+    autostart: true             # lifecycle: configure + activate at start; false: wait for ~/change_state
     # data
     bag_path: "bags"            # folder `ros2 bag record -s mcap` writes into (or one bag)
     bag_namespace: "*"          # namespace of plant/inputs + plant/measurements; "*" any

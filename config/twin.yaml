@@ -4,6 +4,7 @@
 # Units SI. See docs/twin.md for what each parameter does.
 /**:
   ros__parameters:
+    autostart: true           # lifecycle: configure + activate at start; false: wait for ~/change_state
     model: icv                # icv (inter-component volumes) | cmf (component matching flow)
     mode: grid                # grid: measured n in, Ngen simulated | island (the paper's): Ngen in, n out
     engine_config: ""         # engine YAML; "" = the installed pg9171e.yaml

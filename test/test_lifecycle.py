@@ -265,3 +265,34 @@ def test_calibrator_lifecycle_gates_runs(ros, tmp_path: Path):
     assert mgr.state() == "unconfigured" and cal.engine is None
     assert mgr.transition(Transition.TRANSITION_UNCONFIGURED_SHUTDOWN)
     assert mgr.state() == State(id=State.PRIMARY_STATE_FINALIZED, label="finalized").label
+
+
+def test_calibrator_run_timer_only_while_active(ros, tmp_path: Path):
+    from gt_twin.nodes.calibrator_node import CalibratorNode
+
+    ctx, ex, nodes = ros
+    cal = CalibratorNode(context=ctx, namespace=NS, parameter_overrides=[
+        Parameter("autostart", value=False), Parameter("period", value=0.2),
+        Parameter("bag_path", value=str(tmp_path / "bags")),
+        Parameter("record_path", value=str(tmp_path / "rec.yaml")),
+        Parameter("diagnostics_period", value=0.1), Parameter("service_timeout", value=0.1)])
+    mgr = Manager(ctx, ex, NS, "calibrator_node")
+    nodes += [cal, mgr]
+    ex.add_node(cal)
+    ex.add_node(mgr)
+    name = f"{NS}/calibrator_node: calibration"
+    assert mgr.transition(Transition.TRANSITION_CONFIGURE)
+    end = time.monotonic() + 1.0
+    while time.monotonic() < end:
+        ex.spin_once(timeout_sec=0.05)
+    assert _values(mgr.status(name))["runs"] == "0"  # inactive: the timer does not run
+    assert mgr.transition(Transition.TRANSITION_ACTIVATE)
+    st = mgr.status(name, lambda s: int(_values(s)["runs"]) >= 2)
+    assert _values(st)["trigger"] == "timer"
+    assert mgr.transition(Transition.TRANSITION_DEACTIVATE)
+    assert cal.wait_idle(10.0)
+    runs = _values(mgr.status(name))["runs"]
+    end = time.monotonic() + 1.0
+    while time.monotonic() < end:
+        ex.spin_once(timeout_sec=0.05)
+    assert _values(mgr.status(name))["runs"] == runs

@@ -305,7 +305,7 @@ class CalibratorNode(LifecycleNode):
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Start the run timer; ~/recalibrate starts runs from now on."""
         ret = super().on_activate(state)
-        self._reset_timers()
+        self._reset_timers(activating=True)
         self._publish_status()
         self.get_logger().info(
             f"calibrating {self.get_parameter('target_node').value} from "
@@ -406,12 +406,12 @@ class CalibratorNode(LifecycleNode):
             self._corr_values = dict(zip(msg.name, msg.position, strict=False))
             self._corr.notify_all()
 
-    def _reset_timers(self) -> None:
+    def _reset_timers(self, activating: bool = False) -> None:
         for timer in (self._run_timer, self._diag_timer):
             if timer is not None:
                 self.destroy_timer(timer)
         period = float(self.get_parameter("period").value)
-        active = self.lifecycle_state == "active"
+        active = activating or self.lifecycle_state == "active"
         self._run_timer = (self.create_timer(period, lambda: self.start_run("timer"),
                                              clock=self._steady)
                            if period > 0.0 and active else None)
