@@ -31,7 +31,9 @@ def _warm_up(site: str) -> None:
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(
         p for p in (site, os.environ.get("PYTHONPATH", "")) if p)}
     print(f"gt_twin: gt-twin warmup (compiling the model kernels into {site})", flush=True)
-    rc = subprocess.call([sys.executable, "-m", "gt_twin.cli", "warmup"], env=env)
+    # cwd = site: `python -m` puts the cwd first on sys.path (colcon runs setup.py in the
+    # source tree, whose gt_twin would shadow the installed copy and its cache)
+    rc = subprocess.call([sys.executable, "-m", "gt_twin.cli", "warmup"], env=env, cwd=site)
     if rc:
         print(f"gt_twin: warning: gt-twin warmup failed (rc {rc}); the first node start "
               "compiles the kernels")
@@ -93,6 +95,7 @@ setup(
             "twin_node = gt_twin.nodes.twin_node:main",
             "calibrator_node = gt_twin.nodes.calibrator_node:main",
             "recorder_node = gt_twin.nodes.recorder_node:main",
+            "twin_fleet = gt_twin.nodes.fleet:main",
         ],
     },
 )

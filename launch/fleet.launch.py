@@ -4,7 +4,9 @@
     ros2 launch gt_twin fleet.launch.py units:=gt11,gt12 recorder:=true bag_root:=/data/bags
 
 Each unit gets its namespace and its own bag folder ``<bag_root>/<unit>``; the other
-arguments are passed to every unit.
+arguments are passed to every unit (``autostart:=false``: every managed node waits for a
+lifecycle manager). This launch gives each unit its own processes; ``twin_fleet --units N``
+(gt_twin/nodes/fleet.py) serves N units' twins from one process and one executor.
 """
 
 from launch.actions import (
@@ -22,7 +24,7 @@ from launch import LaunchDescription
 PACKAGE = "gt_twin"
 BOOL = ["true", "false"]
 PASSED = ("mode", "calibrator", "recorder", "split_duration", "split_size", "use_sim_time",
-          "log_level")
+          "log_level", "autostart")
 
 
 def unit_names(units: str, count: str) -> list[str]:
@@ -67,5 +69,6 @@ def generate_launch_description() -> LaunchDescription:
         DeclareLaunchArgument("split_size", default_value="0"),
         DeclareLaunchArgument("use_sim_time", default_value="false", choices=BOOL),
         DeclareLaunchArgument("log_level", default_value="info"),
+        DeclareLaunchArgument("autostart", default_value="true", choices=BOOL),
         OpaqueFunction(function=_units),
     ])

@@ -4,6 +4,11 @@
     ros2 launch gt_twin twin.launch.py namespace:=unit2 calibrator:=false recorder:=true \
         bag_dir:=/data/unit2_bags params_file:=/etc/gt_twin/unit2_twin.yaml
 
+twin_node and calibrator_node are managed (lifecycle) nodes: with ``autostart:=true``
+(default) they configure and activate themselves; with ``autostart:=false`` they wait,
+unconfigured, for a lifecycle manager (e.g. nav2_lifecycle_manager with node_names
+[twin_node, calibrator_node] in the unit's namespace) to drive ``~/change_state``.
+
 All nodes of the unit run in ``namespace``, so their relative topics (plant/inputs,
 plant/measurements, twin/*) and services are the unit's. The recorder writes rosbag2 MCAP bags
 into ``bag_dir``; the calibrator reads the same folder. Parameter files are ROS 2 params files
@@ -30,6 +35,7 @@ def generate_launch_description() -> LaunchDescription:
     sim_time = LaunchConfiguration("use_sim_time")
     bag_dir = LaunchConfiguration("bag_dir")
     log_level = LaunchConfiguration("log_level")
+    autostart = LaunchConfiguration("autostart")
     ros_args = ["--ros-args", "--log-level", log_level]
     args = [
         DeclareLaunchArgument("namespace", default_value="unit1",
@@ -58,6 +64,9 @@ def generate_launch_description() -> LaunchDescription:
                               description="use /clock"),
         DeclareLaunchArgument("log_level", default_value="info",
                               description="log level of the nodes"),
+        DeclareLaunchArgument("autostart", default_value="true", choices=BOOL,
+                              description="twin and calibrator configure + activate "
+                                          "themselves; false: wait for a lifecycle manager"),
     ]
     twin = Node(
         package=PACKAGE,
@@ -65,7 +74,7 @@ def generate_launch_description() -> LaunchDescription:
         name="twin_node",
         namespace=ns,
         parameters=[LaunchConfiguration("params_file"),
-                    {"mode": mode, "use_sim_time": sim_time}],
+                    {"mode": mode, "use_sim_time": sim_time, "autostart": autostart}],
         arguments=ros_args,
         output="screen",
     )
@@ -76,7 +85,7 @@ def generate_launch_description() -> LaunchDescription:
         namespace=ns,
         parameters=[LaunchConfiguration("calibrator_params_file"),
                     {"mode": mode, "bag_path": bag_dir, "target_node": "twin_node",
-                     "use_sim_time": sim_time}],
+                     "use_sim_time": sim_time, "autostart": autostart}],
         arguments=ros_args,
         output="screen",
         condition=IfCondition(LaunchConfiguration("calibrator")),

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ast
+import json
 import os
 import re
 import shutil
@@ -117,16 +118,24 @@ def test_license_file_is_the_apache_license() -> None:
     assert "END OF TERMS AND CONDITIONS" in text and len(text) > 10_000  # the full text
 
 
+def _env_without_numba_cache_dir() -> dict[str, str]:
+    """The environment with numba's cache in its default place (the installed package's)."""
+    return {k: v for k, v in os.environ.items() if k not in ("NUMBA_CACHE_DIR",
+                                                              "GT_TWIN_SKIP_WARMUP")}
+
+
 @pytest.fixture(scope="module")
 def colcon_install(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """``colcon build`` of the repository into a temporary workspace; returns install/."""
+    """``colcon build`` of the repository into a temporary workspace; returns install/.
+    The build runs `gt-twin warmup` on the installed copy (setup.py): ~1-2 min compile."""
     require_module("colcon", "colcon-core (requirements-dev.txt)")
     ws = tmp_path_factory.mktemp("ws")
     colcon = Path(sys.executable).with_name("colcon")
     cmd = [str(colcon) if colcon.exists() else "colcon", "--log-base", str(ws / "log"),
            "build", "--base-paths", str(REPO), "--build-base", str(ws / "build"),
            "--install-base", str(ws / "install")]
-    run = subprocess.run(cmd, cwd=ws, capture_output=True, text=True, timeout=300)
+    run = subprocess.run(cmd, cwd=ws, capture_output=True, text=True, timeout=1200,
+                         env=_env_without_numba_cache_dir())
     assert run.returncode == 0, run.stdout + run.stderr
     assert "1 package finished" in run.stdout, run.stdout  # only gt_twin was discovered
     return ws / "install"
@@ -146,6 +155,9 @@ def test_colcon_build_installs_the_nodes_and_the_ament_index(colcon_install: Pat
         exe = prefix / "lib/gt_twin" / name
         assert exe.is_file() and os.access(exe, os.X_OK), exe
         assert (site / f"gt_twin/nodes/{name}.py").is_file()
+    fleet = prefix / "lib/gt_twin/twin_fleet"  # N units' twins in one process
+    assert fleet.is_file() and os.access(fleet, os.X_OK)
+    assert (site / "gt_twin/nodes/fleet.py").is_file()
     for launch in ("twin.launch.py", "fleet.launch.py"):
         assert (prefix / "share/gt_twin/launch" / launch).is_file(), launch
     # the installed twin_node module is the one the executable imports (from the prefix)
@@ -201,3 +213,20 @@ def test_path_wrapper_only_in_colcon_installs(monkeypatch: pytest.MonkeyPatch,
         assert dests["bin"] == ["scripts/gt-twin"]
     assert "recorder_node = gt_twin.nodes.recorder_node:main" in \
         captured["entry_points"]["console_scripts"]
+
+
+def test_colcon_build_prefills_the_numba_cache_of_the_install(colcon_install: Path) -> None:
+    """Cold start: the build compiled the kernels into the installed package's cache, and
+    every kernel the nodes start with loads from there (a second warm-up compiles none)."""
+    site = next((colcon_install / "gt_twin/lib").glob("python3*/site-packages"))
+    caches = list((site / "gt_twin/model/__pycache__").glob("numba-*"))
+    assert len(caches) == 1, caches  # one cache, keyed on the installed model sources
+    assert sum(1 for _ in caches[0].rglob("*.nbc")) > 50
+    env = {**_env_without_numba_cache_dir(), "PYTHONPATH": str(site)}
+    again = subprocess.run([sys.executable, "-m", "gt_twin.cli", "warmup", "--json"],
+                           env=env, capture_output=True, text=True, timeout=600,
+                           cwd=colcon_install)
+    assert again.returncode == 0, again.stderr
+    out = json.loads(again.stdout)
+    assert Path(out["cache_dir"]) == caches[0]
+    assert out["compiled"] == 0 and out["kernel_files"] == out["kernel_files_before"], out

@@ -136,6 +136,9 @@ def test_twin_launch_names_only_what_exists(fake_launch: dict[str, type]) -> Non
     assert {"namespace", "mode", "params_file", "calibrator", "recorder"} <= set(args)
     assert args["mode"].kwargs["default_value"] == "grid"
     assert args["mode"].kwargs["choices"] == ["grid", "island"]
+    # the managed nodes start themselves unless a lifecycle manager is to drive them
+    assert args["autostart"].kwargs["default_value"] == "true"
+    assert args["autostart"].kwargs["choices"] == ["true", "false"]
     nodes = _nodes(actions, fake_launch["Node"])
     package = ET.parse(REPO / "package.xml").getroot().findtext("name")
     scripts = _console_scripts()
@@ -167,6 +170,9 @@ def test_twin_launch_names_only_what_exists(fake_launch: dict[str, type]) -> Non
             if isinstance(entry, dict):
                 unknown = set(entry) - declared - {"mode"}  # "mode": see the test below
                 assert not unknown, (kw["executable"], unknown)
+    for node in nodes[:2]:  # twin_node, calibrator_node: autostart from the argument
+        (entry,) = [e for e in node.kwargs["parameters"] if isinstance(e, dict)]
+        assert entry["autostart"].args == ("autostart",), node.kwargs["executable"]
     conditions = {n.kwargs["executable"]: n.kwargs.get("condition") for n in nodes}
     assert conditions["twin_node"] is None
     for exe, flag in (("calibrator_node", "calibrator"), ("recorder_node", "recorder")):
@@ -227,6 +233,7 @@ def test_fleet_launch_one_unit_launch_per_unit(fake_launch: dict[str, type]) -> 
         arguments = dict(include.kwargs["launch_arguments"])
         assert set(arguments) <= set(twin_args), set(arguments) - set(twin_args)
         assert arguments["mode"] == "grid" and arguments["calibrator"] == "true"
+        assert arguments["autostart"] == "true"
         seen.append((arguments["namespace"], arguments["bag_dir"]))
     assert seen == [(f"unit{k}", f"/data/bags/unit{k}") for k in (1, 2, 3)]
     names = [dict(g.args[0][0].kwargs["launch_arguments"])["namespace"]

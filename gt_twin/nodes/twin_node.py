@@ -21,6 +21,7 @@ import array
 import contextlib
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import asdict, replace
 from typing import Any
 
@@ -162,14 +163,17 @@ class TwinNode(LifecycleNode):
     :meth:`start` = configure + activate; the constructor calls it when the ``autostart``
     parameter is true (default) unless ``defer_start``: :func:`main` then calls it in a
     worker thread while the executor already spins, so /diagnostics flows during the
-    compilation and SIGINT at any moment ends cleanly.
+    compilation and SIGINT at any moment ends cleanly. ``engine``: a sized
+    :class:`Engine` of the node's ``engine_config`` to share (the fleet process sizes one
+    for all its units); None: configure sizes one.
     """
 
     def __init__(self, node_name: str = "twin_node", *, defer_start: bool = False,
-                 **kwargs: Any) -> None:
+                 engine: Engine | None = None, **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
         self.runtime: TwinRuntime | None = None
         self.engine: Engine | None = None
+        self._shared_engine = engine
         self._subs: list[Any] = []
         self._configuring_since: float | None = None  # monotonic s, while on_configure runs
         self.configure_error = ""  # why the last configure failed ('' none)
@@ -408,7 +412,8 @@ class TwinNode(LifecycleNode):
         """Size the engine (its first use compiles numba kernels) and declare the parameters
         whose defaults come from it (once); called by :meth:`on_configure`."""
         try:
-            self.engine = Engine(self.get_parameter("engine_config").value or None)
+            self.engine = self._shared_engine or Engine(
+                self.get_parameter("engine_config").value or None)
         except GtTwinError as exc:
             raise SystemExit(f"twin_node: engine_config: {exc}") from exc
         e = self.engine
@@ -677,32 +682,43 @@ class TwinNode(LifecycleNode):
 
 
 def main(args: list[str] | None = None) -> None:
-    """Run one twin. The executor spins on the main thread from the start (/diagnostics
-    says "warming up") while a worker thread configures and activates the node
-    (:meth:`TwinNode.start`, when ``autostart``; else a lifecycle manager drives it), so
-    SIGINT at any moment after ``rclpy.init`` exits 0 without a traceback."""
+    """Run one twin (:func:`run_twins`)."""
+    run_twins(lambda: [TwinNode(defer_start=True)], args)
+
+
+def run_twins(make_nodes: Callable[[], list[TwinNode]], args: list[str] | None = None
+              ) -> None:
+    """``rclpy.init(args)``, ``make_nodes()`` (``defer_start=True`` nodes), then spin them
+    on one SingleThreadedExecutor on this thread from the start (/diagnostics says "warming
+    up") while a worker thread configures and activates, one after the other, those with
+    ``autostart`` (:meth:`TwinNode.start`; the others wait for a lifecycle manager). SIGINT
+    at any moment after ``rclpy.init`` exits 0 without a traceback; a failed start exits
+    with its one-line reason."""
     import os
     import sys
 
     from rclpy._rclpy_pybind11 import RCLError
 
-    node = executor = worker = None
+    nodes: list[TwinNode] = []
+    executor = worker = None
     failure: list[BaseException] = []
 
     def start() -> None:
         try:
-            node.start()
+            for node in nodes:
+                if node.get_parameter("autostart").value:
+                    node.start()
         except BaseException as exc:  # noqa: BLE001 - re-raised on the main thread
             failure.append(exc)
 
     try:
         rclpy.init(args=args)
-        node = TwinNode(defer_start=True)
+        nodes.extend(make_nodes())
         executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        if node.get_parameter("autostart").value:
-            worker = threading.Thread(target=start, daemon=True, name="twin-start")
-            worker.start()
+        for node in nodes:
+            executor.add_node(node)
+        worker = threading.Thread(target=start, daemon=True, name="twin-start")
+        worker.start()
         while rclpy.ok() and not failure:
             executor.spin_once(timeout_sec=0.2)
         if failure:
@@ -716,12 +732,11 @@ def main(args: list[str] | None = None) -> None:
         with contextlib.suppress(Exception):
             if executor is not None:
                 executor.shutdown(timeout_sec=1.0)
-        with contextlib.suppress(Exception):  # lifecycle shutdown transition (on_shutdown)
-            if node is not None and node.lifecycle_state in ("unconfigured", "inactive",
-                                                             "active"):
-                node.trigger_shutdown()
-        with contextlib.suppress(Exception):
-            if node is not None:
+        for node in nodes:
+            with contextlib.suppress(Exception):  # lifecycle shutdown (on_shutdown)
+                if node.lifecycle_state in ("unconfigured", "inactive", "active"):
+                    node.trigger_shutdown()
+            with contextlib.suppress(Exception):
                 node.destroy_node()
         rclpy.try_shutdown()
         if worker is not None and worker.is_alive():  # interrupted while compiling:
