@@ -296,3 +296,41 @@ def test_calibrator_run_timer_only_while_active(ros, tmp_path: Path):
     while time.monotonic() < end:
         ex.spin_once(timeout_sec=0.05)
     assert _values(mgr.status(name))["runs"] == runs
+
+
+def test_fleet_serves_each_unit_from_one_executor(ros):
+    """twin_fleet's nodes: one executor, one shared engine, each unit only its own data."""
+    from gt_twin.nodes.fleet import make_fleet, unit_names
+
+    ctx, ex, nodes = ros
+    assert unit_names("", 3) == ["unit1", "unit2", "unit3"]
+    assert unit_names(" /gt11, gt12/ ", 5) == ["gt11", "gt12"]
+    for bad in (("a,a", 1), ("", 0)):
+        with pytest.raises(ValueError):
+            unit_names(*bad)
+    fleet = make_fleet(["fa", "fb"], context=ctx, parameter_overrides=FAST)
+    nodes += fleet
+    for twin in fleet:
+        ex.add_node(twin)
+        twin.start()
+    assert all(t.started for t in fleet) and fleet[0].engine is fleet[1].engine
+    mgr = Manager(ctx, ex, "/fa", "twin_node")
+    nodes.append(mgr)
+    ex.add_node(mgr)
+    mgr.spin_until(lambda: mgr.pub_in.get_subscription_count() == 1, 10.0, "discovery")
+    u, y = plant_series(duration=1.0, rate=50.0, seed=4, mode="grid")
+    mgr.play(u, y, range(50))
+    mgr.spin_until(lambda: fleet[0].runtime.counters["inputs"] == 50, 20.0, "unit fa")
+    mgr.spin_until(lambda: len(mgr.meas) >= 40, 10.0, "fa's twin/measurements")
+    assert fleet[1].runtime.counters["inputs"] == 0  # fb saw nothing of fa's plant
+
+
+def test_fleet_refuses_one_namespace_for_all():
+    import subprocess
+    import sys
+
+    p = subprocess.run([sys.executable, "-m", "gt_twin.nodes.fleet", "--units", "2",
+                        "--ros-args", "-r", "__ns:=/x"], capture_output=True, text=True,
+                       timeout=120)
+    lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
+    assert p.returncode != 0 and len(lines) == 1 and "__ns" in lines[0], p.stderr
