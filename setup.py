@@ -21,15 +21,19 @@ PACKAGE = "gt_twin"
 _COLCON = bool({"install", "develop"} & set(sys.argv[1:]))
 
 
-def _warm_up(site: str) -> None:
+def _warm_up(site: str, prefix: str = "") -> None:
     """Pre-fill numba's kernel cache of the package installed in ``site`` (`gt-twin warmup`,
     ~1-2 min of compilation once), so the nodes' first start takes seconds, not ~30-60 s.
-    GT_TWIN_SKIP_WARMUP=1 skips it; a failure only warns (the first start then compiles)."""
+    GT_TWIN_SKIP_WARMUP=1 skips it; a failure only warns (the first start then compiles).
+    ``prefix``: the install prefix, put on AMENT_PREFIX_PATH to find share/gt_twin/config."""
     if os.environ.get("GT_TWIN_SKIP_WARMUP", "").strip() not in ("", "0"):
         print("gt_twin: GT_TWIN_SKIP_WARMUP set: numba cache not pre-filled")
         return
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(
         p for p in (site, os.environ.get("PYTHONPATH", "")) if p)}
+    if prefix:
+        env["AMENT_PREFIX_PATH"] = os.pathsep.join(
+            p for p in (prefix, os.environ.get("AMENT_PREFIX_PATH", "")) if p)
     print(f"gt_twin: gt-twin warmup (compiling the model kernels into {site})", flush=True)
     # cwd = site: `python -m` puts the cwd first on sys.path (colcon runs setup.py in the
     # source tree, whose gt_twin would shadow the installed copy and its cache)
@@ -44,7 +48,7 @@ class _InstallWithWarmup(install):
 
     def run(self) -> None:
         super().run()
-        _warm_up(os.path.abspath(self.install_lib))
+        _warm_up(os.path.abspath(self.install_lib), os.path.abspath(self.install_data))
 
 
 class _DevelopWithWarmup(develop):

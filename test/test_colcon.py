@@ -222,7 +222,8 @@ def test_colcon_build_prefills_the_numba_cache_of_the_install(colcon_install: Pa
     caches = list((site / "gt_twin/model/__pycache__").glob("numba-*"))
     assert len(caches) == 1, caches  # one cache, keyed on the installed model sources
     assert sum(1 for _ in caches[0].rglob("*.nbc")) > 50
-    env = {**_env_without_numba_cache_dir(), "PYTHONPATH": str(site)}
+    env = {**_env_without_numba_cache_dir(), "PYTHONPATH": str(site),
+           "AMENT_PREFIX_PATH": str(colcon_install / "gt_twin")}  # as setup.bash sets it
     again = subprocess.run([sys.executable, "-m", "gt_twin.cli", "warmup", "--json"],
                            env=env, capture_output=True, text=True, timeout=600,
                            cwd=colcon_install)
