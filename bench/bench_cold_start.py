@@ -37,6 +37,7 @@ import statistics
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -44,6 +45,11 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 NS = "/coldstart"
+# node_up_log_s: the node's first log line (imports done, node created, configure begins);
+# ready_log_s: its "twin ready" line (configured and active: the node's own readiness);
+# the other three: what a peer sees over DDS (includes discovery)
+KEYS = ("node_up_log_s", "ready_log_s", "first_diagnostics_s", "ready_diagnostics_s",
+        "first_measurements_s")
 NODE = f"{NS}/twin_node: model"
 PERIOD = 0.02  # s: the plant's 50 Hz
 
@@ -110,12 +116,24 @@ def one_start(cache: Path, domain: int, timeout: float) -> dict[str, float]:
                                          if p)}
     before = _cache_files(cache)
     t0[0] = time.monotonic()
-    proc = subprocess.Popen([sys.executable, "-m", "gt_twin.nodes.twin_node", "--ros-args",
-                             "-r", f"__ns:={NS}"], env=env, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen([sys.executable, "-u", "-m", "gt_twin.nodes.twin_node",
+                             "--ros-args", "-r", f"__ns:={NS}"], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+    def read_log() -> None:  # the node's own log lines, timed on arrival
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            now = time.monotonic() - t0[0]
+            if "loading the model kernels" in line:
+                times.setdefault("node_up_log_s", now)
+            elif "twin ready" in line:
+                times.setdefault("ready_log_s", now)
+
+    reader = threading.Thread(target=read_log, daemon=True)
+    reader.start()
     try:
         end = t0[0] + timeout
-        while not {"first_measurements_s", "ready_diagnostics_s"} <= set(times) \
+        while not {"first_measurements_s", "ready_diagnostics_s", "ready_log_s"} <= set(times) \
                 and time.monotonic() < end and proc.poll() is None:
             ex.spin_once(timeout_sec=0.01)
     finally:
@@ -125,11 +143,11 @@ def one_start(cache: Path, domain: int, timeout: float) -> dict[str, float]:
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait()
+        reader.join(10.0)
         ex.shutdown()
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
-    out = {k: times.get(k, math.nan) for k in ("first_diagnostics_s", "ready_diagnostics_s",
-                                                "first_measurements_s")}
+    out = {k: times.get(k, math.nan) for k in KEYS}
     out["compiled"] = float(_cache_files(cache) - before)
     out["rc"] = float(proc.returncode)
     return out
@@ -188,7 +206,7 @@ def main() -> None:
             phases["after"].append(one_start(cache, domain, args.timeout))
             print(f"after {k + 1}: {phases['after'][-1]}", file=sys.stderr)
     imports = import_costs()
-    keys = ("first_diagnostics_s", "ready_diagnostics_s", "first_measurements_s")
+    keys = KEYS
     result = {
         "phases": {name: {"runs": len(rows), **{k: _median(rows, k) for k in keys},
                           "compiled_max": max((r["compiled"] for r in rows), default=0.0),
@@ -202,12 +220,13 @@ def main() -> None:
         return
     print(f"gt-twin warmup: {warm.get('warmup_s', math.nan):.1f} s, "
           f"{warm.get('kernel_files')} kernel files")
-    print(f"{'phase':8} {'runs':>4} {'1st /diagnostics s':>19} {'ready (diag) s':>15} "
-          f"{'1st twin/measurements s':>24} {'compiled at start':>18}")
+    print("medians, s from the Popen")
+    print(f"{'phase':8} {'runs':>4} {'node up':>8} {'ready log':>9} {'1st /diag':>9} "
+          f"{'ready /diag':>11} {'1st twin/meas':>13} {'compiled at start':>18}")
     for name, ph in result["phases"].items():
-        print(f"{name:8} {ph['runs']:4d} {ph['first_diagnostics_s']:19.2f} "
-              f"{ph['ready_diagnostics_s']:15.2f} {ph['first_measurements_s']:24.2f} "
-              f"{ph['compiled_max']:18.0f}")
+        print(f"{name:8} {ph['runs']:4d} {ph['node_up_log_s']:8.2f} {ph['ready_log_s']:9.2f} "
+              f"{ph['first_diagnostics_s']:9.2f} {ph['ready_diagnostics_s']:11.2f} "
+              f"{ph['first_measurements_s']:13.2f} {ph['compiled_max']:18.0f}")
     b, a = result["phases"]["before"], result["phases"]["after"]
     if b["runs"] and a["runs"]:
         print(f"ratio before/after, first twin/measurements: "

@@ -145,6 +145,8 @@ def test_twin_lifecycle_through_the_services(ros, tmp_path: Path):
     assert st.level == WARN and "unconfigured" in st.message
     assert _values(st)["lifecycle_state"] == "unconfigured"
     assert mgr.pub_in.get_subscription_count() == 0
+    refused = twin.set_parameters([Parameter("correction.Com_eta", value=1.001)])[0]
+    assert not refused.successful and "unconfigured" in refused.reason
 
     # configure: the model is loaded, still no data path
     assert mgr.transition(Transition.TRANSITION_CONFIGURE)
