@@ -18,7 +18,7 @@ import pytest
 
 rclpy = pytest.importorskip("rclpy")
 
-from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
 from lifecycle_msgs.msg import State, Transition  # noqa: E402
 from lifecycle_msgs.srv import ChangeState, GetState  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
@@ -71,6 +71,9 @@ class Manager(Node):
                                  OUTPUT_QOS)
         self.create_subscription(JointState, f"{ns}/twin/correction", self.corr.append,
                                  LATCHED_QOS)
+        self.cal_status: list[DiagnosticStatus] = []
+        self.create_subscription(DiagnosticStatus, f"{ns}/calibrator/status",
+                                 self.cal_status.append, LATCHED_QOS)
         self.diag: list = []
         self.create_subscription(DiagnosticArray, "/diagnostics",
                                  lambda m: self.diag.extend(m.status), OUTPUT_QOS)
@@ -253,6 +256,10 @@ def test_calibrator_lifecycle_gates_runs(ros, tmp_path: Path):
     assert not refused.success and "inactive" in refused.message
 
     assert mgr.transition(Transition.TRANSITION_ACTIVATE)
+    # calibrator/status (latched), published by on_activate, names the state it leads to
+    mgr.spin_until(lambda: any(_values(m)["lifecycle_state"] == "active"
+                               for m in mgr.cal_status), 10.0, "calibrator/status")
+    assert mgr.cal_status[-1].level == b"\x00"
     started = mgr.call(trigger, Trigger.Request())
     assert started.success and "started run 1" in started.message
     assert cal.wait_idle(60.0)

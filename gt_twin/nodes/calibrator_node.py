@@ -66,7 +66,7 @@ from gt_twin.calibration.runtime import (
 )
 from gt_twin.errors import ConfigError, GtTwinError, InputError
 from gt_twin.model.correction import FACTOR_NAMES, CorrectionFactors
-from gt_twin.nodes.lifecycle import guard_change_state, lifecycle_state
+from gt_twin.nodes.lifecycle import guard_change_state, lifecycle_state, reported_state
 from gt_twin.twin.monitoring import ERROR, LEVEL_NAMES, OK, WARN
 
 RuntimeFactory = Callable[[CalibratorConfig, Any], CalibratorRuntime]
@@ -684,7 +684,7 @@ class CalibratorNode(LifecycleNode):
             "mode": str(self.get_parameter("mode").value),
         }
         message = s.reason if active is None else f"run {active.run} running; last: {s.reason}"
-        state = self.lifecycle_state
+        state = reported_state(self)
         kv["lifecycle_state"] = state
         level = s.level
         if state != "active":  # the lifecycle state first, then the last run

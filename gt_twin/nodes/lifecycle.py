@@ -8,10 +8,22 @@ from lifecycle_msgs.srv import ChangeState
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.lifecycle import LifecycleNode
 
+# transition state -> the primary state it leads to on success
+GOAL = {"configuring": "inactive", "activating": "active", "deactivating": "inactive",
+        "cleaningup": "unconfigured", "shuttingdown": "finalized",
+        "errorprocessing": "unconfigured"}
+
 
 def lifecycle_state(node: LifecycleNode) -> str:
     """The node's lifecycle state label: unconfigured, inactive, active, finalized, ..."""
     return str(node._state_machine.current_state[1])  # noqa: SLF001 - rclpy has no getter
+
+
+def reported_state(node: LifecycleNode) -> str:
+    """The state to report: a transition's goal while its callback runs (a status
+    published from on_activate says 'active'), else the current primary state."""
+    state = lifecycle_state(node)
+    return GOAL.get(state, state)
 
 
 def guard_change_state(node: LifecycleNode) -> None:

@@ -54,7 +54,7 @@ from gt_twin.errors import GtTwinError
 from gt_twin.model.correction import BOUNDS, FACTOR_NAMES, CorrectionFactors
 from gt_twin.model.engine import Engine
 from gt_twin.model.layout import P_INDEX
-from gt_twin.nodes.lifecycle import guard_change_state, lifecycle_state
+from gt_twin.nodes.lifecycle import guard_change_state, lifecycle_state, reported_state
 from gt_twin.twin.monitoring import ERROR, OK, STALE, WARN, DetectorConfig
 from gt_twin.twin.runtime import (
     NS_PER_S,
@@ -630,7 +630,7 @@ class TwinNode(LifecycleNode):
     def _lifecycle_status(self) -> DiagnosticStatus | None:
         """The single ``<node>: model`` status when the data path does not run (warming up,
         unconfigured, configure failed, inactive); None when active."""
-        state = self.lifecycle_state
+        state = reported_state(self)
         since = self._configuring_since
         if since is not None:  # on_configure is loading / compiling the model kernels
             level, key = STALE, "warming_up"
