@@ -343,3 +343,22 @@ def test_fleet_refuses_one_namespace_for_all():
                        timeout=120)
     lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
     assert p.returncode != 0 and len(lines) == 1 and "__ns" in lines[0], p.stderr
+
+
+def test_calibrator_bad_configure_is_reported(ros, tmp_path: Path):
+    from gt_twin.nodes.calibrator_node import CalibratorNode
+
+    ctx, ex, nodes = ros
+    cal = CalibratorNode(context=ctx, namespace=NS, parameter_overrides=[
+        Parameter("autostart", value=False), Parameter("diagnostics_period", value=0.1),
+        Parameter("engine_config", value=str(tmp_path / "missing.yaml")),
+        Parameter("record_path", value=str(tmp_path / "rec.yaml"))])
+    mgr = Manager(ctx, ex, NS, "calibrator_node")
+    nodes += [cal, mgr]
+    ex.add_node(cal)
+    ex.add_node(mgr)
+    assert not mgr.transition(Transition.TRANSITION_CONFIGURE)
+    assert mgr.state() == "unconfigured" and cal.engine is None
+    st = mgr.status(f"{NS}/calibrator_node: calibration")
+    assert st.level == ERROR and "configure failed" in st.message
+    assert "missing.yaml" in st.message

@@ -243,6 +243,7 @@ class CalibratorNode(LifecycleNode):
         self._closing = False
         self._calibrated_at: float | None = None
         self.configure_error = ""
+        self._starting = False
         # twin/correction of the target as last received: (sequence number, {factor: value})
         self._corr = threading.Condition()
         self._corr_seq, self._corr_values = 0, {}
@@ -261,7 +262,12 @@ class CalibratorNode(LifecycleNode):
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._parameters_set)
         if self.get_parameter("autostart").value:
-            if self.trigger_configure() != SUCCESS:
+            self._starting = True  # a failure is raised (main: one line), not logged
+            try:
+                ok = self.trigger_configure() == SUCCESS
+            finally:
+                self._starting = False
+            if not ok:
                 super().destroy_node()
                 raise ConfigError(self.configure_error or "configure failed")
             self.trigger_activate()
@@ -296,7 +302,8 @@ class CalibratorNode(LifecycleNode):
                 self._engine = (cfg.engine_config, Engine(cfg.engine_config or None))
             except (GtTwinError, OSError, ValueError) as exc:
                 self.configure_error = f"engine_config: {exc}"
-                self.get_logger().error(f"configure failed: {self.configure_error}")
+                if not self._starting:
+                    self.get_logger().error(f"configure failed: {self.configure_error}")
                 return FAILURE
         self._make_clients(self.get_parameter("target_node").value)
         self._publish_status()
