@@ -2,11 +2,13 @@
 
     ros2 launch gt_twin fleet.launch.py count:=3                 # unit1 unit2 unit3
     ros2 launch gt_twin fleet.launch.py units:=gt11,gt12 recorder:=true bag_root:=/data/bags
+    ros2 launch gt_twin fleet.launch.py count:=20 one_process:=true   # 20 twins, 1 process
 
 Each unit gets its namespace and its own bag folder ``<bag_root>/<unit>``; the other
 arguments are passed to every unit (``autostart:=false``: every managed node waits for a
-lifecycle manager). This launch gives each unit its own processes; ``twin_fleet --units N``
-(gt_twin/nodes/fleet.py) serves N units' twins from one process and one executor.
+lifecycle manager). By default each unit gets its own processes; with ``one_process:=true``
+the twins of all units run in one ``twin_fleet`` process (one executor, gt_twin/nodes/fleet.py,
+docs/twin.md "Fleet"), the calibrators and recorders per unit as before.
 """
 
 from launch.actions import (
@@ -16,7 +18,8 @@ from launch.actions import (
     OpaqueFunction,
 )
 from launch.launch_description_sources import PythonLaunchDescriptionSource
-from launch.substitutions import PathJoinSubstitution
+from launch.substitutions import LaunchConfiguration, PathJoinSubstitution
+from launch_ros.actions import Node
 from launch_ros.substitutions import FindPackageShare
 
 from launch import LaunchDescription
@@ -42,11 +45,25 @@ def unit_names(units: str, count: str) -> list[str]:
 
 def _units(context, *_args, **_kwargs) -> list:
     conf = context.launch_configurations
-    unit_launch = PathJoinSubstitution([FindPackageShare(PACKAGE), "launch", "twin.launch.py"])
+    share = FindPackageShare(PACKAGE)
+    unit_launch = PathJoinSubstitution([share, "launch", "twin.launch.py"])
+    names = unit_names(conf["units"], conf["count"])
+    one_process = conf["one_process"] == "true"
     actions = []
-    for unit in unit_names(conf["units"], conf["count"]):
+    if one_process:  # no `name=`: it would rename every node of the process
+        actions.append(Node(
+            package=PACKAGE, executable="twin_fleet",
+            arguments=["--names", ",".join(names), "--ros-args", "--log-level",
+                       LaunchConfiguration("log_level")],
+            parameters=[PathJoinSubstitution([share, "config", "twin.yaml"]),
+                        {"mode": LaunchConfiguration("mode"),
+                         "use_sim_time": LaunchConfiguration("use_sim_time"),
+                         "autostart": LaunchConfiguration("autostart")}],
+            output="screen"))
+    for unit in names:
         arguments = {key: conf[key] for key in PASSED}
-        arguments.update(namespace=unit, bag_dir=f"{conf['bag_root'].rstrip('/')}/{unit}")
+        arguments.update(namespace=unit, bag_dir=f"{conf['bag_root'].rstrip('/')}/{unit}",
+                         twin="false" if one_process else "true")
         include = IncludeLaunchDescription(PythonLaunchDescriptionSource(unit_launch),
                                            launch_arguments=arguments.items())
         actions.append(GroupAction([include], scoped=True))
@@ -70,5 +87,7 @@ def generate_launch_description() -> LaunchDescription:
         DeclareLaunchArgument("use_sim_time", default_value="false", choices=BOOL),
         DeclareLaunchArgument("log_level", default_value="info"),
         DeclareLaunchArgument("autostart", default_value="true", choices=BOOL),
+        DeclareLaunchArgument("one_process", default_value="false", choices=BOOL,
+                              description="all units' twins in one twin_fleet process"),
         OpaqueFunction(function=_units),
     ])

@@ -49,6 +49,9 @@ def generate_launch_description() -> LaunchDescription:
                               default_value=PathJoinSubstitution(
                                   [share, "config", "calibrator.yaml"]),
                               description="params file of calibrator_node"),
+        DeclareLaunchArgument("twin", default_value="true", choices=BOOL,
+                              description="start twin_node (false: the unit's twin runs "
+                                          "elsewhere, e.g. in one twin_fleet process)"),
         DeclareLaunchArgument("calibrator", default_value="true", choices=BOOL,
                               description="start calibrator_node"),
         DeclareLaunchArgument("recorder", default_value="false", choices=BOOL,
@@ -77,6 +80,7 @@ def generate_launch_description() -> LaunchDescription:
                     {"mode": mode, "use_sim_time": sim_time, "autostart": autostart}],
         arguments=ros_args,
         output="screen",
+        condition=IfCondition(LaunchConfiguration("twin")),
     )
     calibrator = Node(
         package=PACKAGE,

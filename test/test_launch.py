@@ -174,8 +174,9 @@ def test_twin_launch_names_only_what_exists(fake_launch: dict[str, type]) -> Non
         (entry,) = [e for e in node.kwargs["parameters"] if isinstance(e, dict)]
         assert entry["autostart"].args == ("autostart",), node.kwargs["executable"]
     conditions = {n.kwargs["executable"]: n.kwargs.get("condition") for n in nodes}
-    assert conditions["twin_node"] is None
-    for exe, flag in (("calibrator_node", "calibrator"), ("recorder_node", "recorder")):
+    assert args["twin"].kwargs["default_value"] == "true"  # off only when twin_fleet runs it
+    for exe, flag in (("twin_node", "twin"), ("calibrator_node", "calibrator"),
+                      ("recorder_node", "recorder")):
         (config,) = conditions[exe].args
         assert config.args == (flag,) and args[flag].kwargs["choices"] == ["true", "false"]
     for default in (a.kwargs["default_value"] for a in args.values()):
@@ -233,12 +234,28 @@ def test_fleet_launch_one_unit_launch_per_unit(fake_launch: dict[str, type]) -> 
         arguments = dict(include.kwargs["launch_arguments"])
         assert set(arguments) <= set(twin_args), set(arguments) - set(twin_args)
         assert arguments["mode"] == "grid" and arguments["calibrator"] == "true"
-        assert arguments["autostart"] == "true"
+        assert arguments["autostart"] == "true" and arguments["twin"] == "true"
         seen.append((arguments["namespace"], arguments["bag_dir"]))
     assert seen == [(f"unit{k}", f"/data/bags/unit{k}") for k in (1, 2, 3)]
     names = [dict(g.args[0][0].kwargs["launch_arguments"])["namespace"]
              for g in run(units="gt11, /gt12/")]
     assert names == ["gt11", "gt12"]
+    # one_process: one twin_fleet serving every unit's twin, the per-unit launches without
+    actions = run(count="3", one_process="true")
+    (fleet_node,) = [a for a in actions if isinstance(a, fake_launch["Node"])]
+    kw = fleet_node.kwargs
+    assert kw["executable"] == "twin_fleet" and kw["executable"] in _console_scripts()
+    assert "name" not in kw and "namespace" not in kw  # each node keeps its own
+    assert kw["arguments"][:2] == ["--names", "unit1,unit2,unit3"]
+    (params_file, overrides) = kw["parameters"]
+    share, *parts = params_file.args[0]
+    assert share.args == ("gt_twin",) and _installed("/".join(parts))
+    assert set(overrides) <= _declared_parameters("twin_node")
+    assert {o.args[0] for o in overrides.values()} <= set(args)  # declared arguments
+    includes = [g for g in actions if isinstance(g, fake_launch["GroupAction"])]
+    assert len(includes) == 3
+    assert all(dict(g.args[0][0].kwargs["launch_arguments"])["twin"] == "false"
+               for g in includes)
     with pytest.raises(ValueError, match="duplicate"):
         run(units="a,a")
     with pytest.raises(ValueError, match="count"):
