@@ -44,6 +44,11 @@ REPO = Path(__file__).resolve().parents[2]
 DEFAULT_DATA = Path(os.environ.get("GT_TWIN_UCI_DATA",
                                    REPO.parent / "shared" / "data" / "uci_gas_turbine_emissions"))
 COLUMNS = ("AT", "AP", "AH", "AFDP", "GTEP", "TIT", "TAT", "TEY", "CDP")
+EXTRA_COLUMNS = ("CO", "NOX")  # read when present (evidence only, never a twin input)
+# the data a withheld channel names (``--withhold``): the column the diagnosis must not see
+WITHHOLD = {"dP_filter": "AFDP", "P_back": "GTEP"}
+# design values used instead of a withheld column's medians (assumptions, docs/uci.md)
+ASSUMED = {"AFDP": 4.0, "GTEP": 30.0}  # mbar
 CHANNELS = ("CDP", "TAT", "TEY")  # the compared outputs
 TRAIN_YEARS = (2011, 2012, 2013)
 TEST_YEARS = (2014, 2015)
@@ -90,8 +95,11 @@ def load(data_dir: str | Path | None = None) -> UciData:
             raise InputError(f"{f}: columns {missing} missing (header {a.dtype.names})")
         for k in COLUMNS:
             cols[k].append(np.asarray(a[k], dtype=float))
+        for k in EXTRA_COLUMNS:
+            if k in (a.dtype.names or ()):
+                cols.setdefault(k, []).append(np.asarray(a[k], dtype=float))
         years.append(np.full(a.size, int(f.stem.split("_")[1])))
-    out = {k: np.concatenate(v) for k, v in cols.items()}
+    out = {k: np.concatenate(v) for k, v in cols.items() if len(v) == len(files)}
     year = np.concatenate(years)
     order = np.argsort(year, kind="stable")
     out = {k: v[order] for k, v in out.items()}
@@ -148,7 +156,7 @@ def _config(ref: dict[str, float], W2: float, Wf: float) -> dict:
     return cfg
 
 
-def design_engine(D: UciData) -> Design:
+def design_engine(D: UciData, withhold: tuple[str, ...] = ()) -> Design:
     """Re-design the twin for the UCI unit from base-load medians of ``D``.
 
     Kept from the PG9171E config: map shapes, IGV model and range, losses except the intake
@@ -158,9 +166,12 @@ def design_engine(D: UciData) -> Design:
     Estimated (two equations, two unknowns): the air flow W2 and the fuel flow Wf such that
     the sized engine (turbine efficiency from the power balance) has T41 = TIT and
     T7 = TAT at the reference point. Without a fuel meter the split between air flow and
-    efficiency rests on the assumed eta_C and losses.
+    efficiency rests on the assumed eta_C and losses. A column in ``withhold`` (AFDP,
+    GTEP) is not read: its design value is :data:`ASSUMED`.
     """
     ref = reference_point(D)
+    for col in withhold:
+        ref[col] = ASSUMED[col]
     tit, tat = ref["TIT"] + 273.15, ref["TAT"] + 273.15
 
     def resid(z: np.ndarray) -> np.ndarray:
@@ -198,7 +209,9 @@ class Variation:
     humidity: np.ndarray | None = None  # kg/kg (absolute)
     factors: dict[str, np.ndarray | float] = field(default_factory=dict)  # multipliers
     p: dict[int, np.ndarray | float] = field(default_factory=dict)  # multipliers on p[idx]
-    tit_scale: float = 1.0  # T41 = TIT_LIMIT + tit_scale (TIT - TIT_LIMIT)
+    tit_scale: float = 1.0  # T41 = TIT_LIMIT + tit_scale (TIT - TIT_LIMIT) + tit_offset
+    tit_offset: float = 0.0  # K
+    t7_offset: float = 0.0  # K, on the exhaust-temperature set point
 
     def combine(self, other: Variation) -> Variation:
         """Both variations applied (multipliers multiply; the other's humidity wins)."""
@@ -214,7 +227,8 @@ class Variation:
         return Variation(m2(self.sigma0, other.sigma0), m2(self.a7, other.a7),
                          other.humidity if other.humidity is not None else self.humidity,
                          mul(self.factors, other.factors), mul(self.p, other.p),
-                         self.tit_scale * other.tit_scale)
+                         self.tit_scale * other.tit_scale, self.tit_offset + other.tit_offset,
+                         self.t7_offset + other.t7_offset)
 
 
 def _gas(h: np.ndarray, fuel: dict) -> np.ndarray:
@@ -253,8 +267,9 @@ def simulate(des: Design, D: UciData, var: Variation | None = None,
     ref = np.array([xd[0], xd[1], eng.design_inputs["Wf"], eng.design["IGV"]])
     lo, hi = eng.envelope.ranges["IGV"]
     base = D["TIT"] >= BASE_LOAD_TIT
-    t41 = TIT_LIMIT + var.tit_scale * (D["TIT"] - TIT_LIMIT) + 273.15
-    Y, st = S.solve_rows(T0, P0, t41, base, P, C, G, ref, des.t7_set, lo, hi, 1e-10, 40)
+    t41 = TIT_LIMIT + var.tit_scale * (D["TIT"] - TIT_LIMIT) + var.tit_offset + 273.15
+    Y, st = S.solve_rows(T0, P0, t41, base, P, C, G, ref, des.t7_set + var.t7_offset, lo, hi,
+                         1e-10, 40)
     return Y[:, [0, 1, 2, 3]], st
 
 

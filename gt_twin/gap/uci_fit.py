@@ -46,6 +46,7 @@ class UciCandidate:
     hi: tuple[float, ...]
     build: Builder
     doc: str
+    reads: tuple[str, ...] = ()  # data columns the candidate is driven by
 
 
 def _filter(x, D, ref):
@@ -77,11 +78,11 @@ def _turb(x, D, ref):
 
 CANDIDATES: tuple[UciCandidate, ...] = (
     UciCandidate("inlet_filter_dp", ("gain",), (1.0,), (-5.0,), (10.0,), _filter,
-                 "intake loss = recorded AFDP x gain (1 = physical)"),
+                 "intake loss = recorded AFDP x gain (1 = physical)", ("AFDP",)),
     UciCandidate("ambient_humidity", ("gain",), (1.0,), (-3.0,), (5.0,), _humidity,
                  "air humidity = recorded AH x gain (1 = physical)"),
     UciCandidate("exhaust_back_pressure", ("gain",), (1.0,), (-3.0,), (5.0,), _back,
-                 "back-pressure = recorded GTEP x gain (1 = physical)"),
+                 "back-pressure = recorded GTEP x gain (1 = physical)", ("GTEP",)),
     UciCandidate("compressor_degradation", ("level", "per_1000h"), (0.0, 0.0),
                  (-0.1, -0.02), (0.1, 0.02), _comp,
                  "compressor flow and efficiency (2:1) lower by level + rate x fired kh"),
@@ -231,15 +232,22 @@ def drift(D: U.UciData, R: np.ndarray, train: np.ndarray, test: np.ndarray) -> d
     return out
 
 
-def analyse(data_dir=None, progress=None) -> dict:
-    """The whole UCI analysis (see the module docstring); JSON-ready, plus series."""
+def analyse(data_dir=None, progress=None, withhold: tuple[str, ...] = ()) -> dict:
+    """The whole UCI analysis (see the module docstring); JSON-ready, plus series.
+
+    ``withhold``: data columns (AFDP, GTEP) the analysis must not read: the design uses
+    :data:`gt_twin.gap.uci.ASSUMED` for them and candidates driven by them are left out."""
     t0 = time.perf_counter()
     say = progress or (lambda s: None)
     D = U.load(data_dir)
+    hidden = {c: D.cols[c] for c in withhold}  # kept for the scoring after the diagnosis
+    for c in withhold:  # NaN: any use of a withheld column would show as a failed run
+        D.cols[c] = np.full(len(D), np.nan)
     train = np.isin(D.year, U.TRAIN_YEARS)
     test = np.isin(D.year, U.TEST_YEARS)
     Dtr = D.subset(train)
-    des = U.design_engine(Dtr)
+    des = U.design_engine(Dtr, withhold)
+    cands = [c for c in CANDIDATES if not set(c.reads) & set(withhold)]
     say("uci: design point " + "; ".join(des.notes))
     Ym = U.measured_si(D)
     fit_rows = np.flatnonzero(train)[::U.FIT_EVERY]
@@ -265,7 +273,7 @@ def analyse(data_dir=None, progress=None) -> dict:
     ref["index"] = lambda Dx: np.searchsorted(D.hours, Dx.hours)
     base_fit = cal.variation(Dfit, ref, U.Variation())
     results = []
-    for c in CANDIDATES:
+    for c in cands:
         m, nf = fit((c,), des, Dfit, Yfit, sig, ref, base_fit)
         Ys, _ = U.simulate(des, D, m.variation(D, ref, base))
         R = U.residuals(Ym, Ys)
@@ -292,7 +300,8 @@ def analyse(data_dir=None, progress=None) -> dict:
             combo = {"effect": " + ".join(p.name for p in parts), "params": m.params(),
                      "evaluations": nf, **ev, "model": m, "R": R}
     out = {
-        "data": {"files": D.files, "rows": len(D), "train_years": list(U.TRAIN_YEARS),
+        "data": {"files": D.files, "rows": len(D), "withheld_columns": list(withhold),
+                 "train_years": list(U.TRAIN_YEARS),
                  "test_years": list(U.TEST_YEARS), "train_rows": int(train.sum()),
                  "test_rows": int(test.sum())},
         "design": {"reference": des.reference, "config_design": des.design,
@@ -314,5 +323,7 @@ def analyse(data_dir=None, progress=None) -> dict:
         "wall_s": time.perf_counter() - t0,
     }
     out["series"] = {"R0": R0, "R_best": combo["R"] if combo else R0, "year": D.year,
-                     "hours": D.hours, "TEY": D["TEY"]}
+                     "hours": D.hours, "TEY": D["TEY"],
+                     "state": {"D": D, "des": des, "base": base, "Ym": Ym, "Ys0": Ys0,
+                               "train": train, "hidden": hidden}}
     return out

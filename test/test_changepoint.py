@@ -1,0 +1,114 @@
+"""The event finder (gt_twin.gap.changepoint) on synthetic hourly series: no data needed.
+
+The steps are of the size of the UCI record's filter changes (AFDP drops of 1.5-2.3 mbar,
+one rise of 0.8 mbar) on AR(1) noise (lag-1 rho 0.9, sd 0.4 mbar: the order of the
+load-corrected AFDP record's hour-to-hour structure)."""
+
+import numpy as np
+import pytest
+
+from gt_twin.gap import changepoint as CP
+
+STEPS = ((1500, -1.5), (3900, 0.8), (5200, -2.3), (7300, -1.8))  # row, mbar
+N = 8760  # one year of hours
+
+
+def ar1(n: int, rho: float, sd: float, rng: np.random.Generator) -> np.ndarray:
+    e = rng.standard_normal(n) * sd * np.sqrt(1 - rho * rho)
+    u = np.empty(n)
+    u[0] = rng.standard_normal() * sd
+    for i in range(1, n):
+        u[i] = rho * u[i - 1] + e[i]
+    return u
+
+
+def series(seed: int, steps=STEPS) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    x = ar1(N, 0.9, 0.4, rng) + 4.0
+    for t, d in steps:
+        x[t:] += d
+    return x
+
+
+def brute_force(Z: np.ndarray, beta: float, min_size: int) -> list[int]:
+    """Optimal partitioning without pruning (Jackson et al. 2005), O(n^2)."""
+    n = Z.shape[0]
+    cost = CP._Cost(Z)
+    F = np.full(n + 1, np.inf)
+    F[0] = -beta
+    last = np.zeros(n + 1, dtype=int)
+    for t in range(min_size, n + 1):
+        for s in [0] + list(range(min_size, t - min_size + 1)):
+            v = F[s] + cost(s, t)[0] + beta
+            if v < F[t]:
+                F[t], last[t] = v, s
+    out, t = [], n
+    while t > 0:
+        t = int(last[t])
+        if t > 0:
+            out.append(t)
+    return sorted(out)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_pelt_equals_optimal_partitioning(seed):
+    rng = np.random.default_rng(seed)
+    x = rng.standard_normal((300, 2))
+    x[90:, 0] += 1.5
+    x[200:, 1] -= 1.0
+    for beta in (5.0, 12.0, 40.0):
+        assert CP.pelt(x, beta, 10) == brute_force(x, beta, 10)
+
+
+# Measured over seeds 0-19 (this test's series): every step found and no other change;
+# largest timing error 12 rows for the 1.5 mbar step, 0 for the 2.3 and 1.8 mbar steps,
+# 50 rows for the 0.8 mbar rise (z ~ 6); 78 of the 80 90 % location intervals hold the true
+# row. Tolerances: 24 rows for the >= 1.5 mbar steps, 75 rows for the 0.8 mbar one;
+# at least 80 % of the intervals (margins of 12 / 25 rows and 17 %-points).
+def test_steps_found_at_their_times():
+    covered = total = 0
+    for seed in range(10):
+        seg = CP.segment(series(seed)[:, None], 48)
+        assert len(seg.changes) == len(STEPS), [c.index for c in seg.changes]
+        for c, (t, d) in zip(seg.changes, STEPS, strict=True):
+            assert abs(c.index - t) <= (24 if abs(d) >= 1.5 else 75), (seed, c.index, t)
+            assert np.sign(c.size[0]) == np.sign(d)
+            assert abs(c.size[0] - d) < 3 * c.se[0]
+            covered += c.interval[0] <= t <= c.interval[1]
+            total += 1
+    assert covered / total >= 0.8
+
+
+def test_no_change_on_noise_alone():
+    n_false = sum(len(CP.segment(series(s, ())[:, None], 48).changes) for s in range(10))
+    assert n_false == 0
+
+
+def test_white_variance_would_call_the_wander_changes():
+    """Without the long-run scale (white sd only) AR(1) wander is segmented: the reason for
+    the inflation."""
+    x = series(3, ())[:, None]
+    sc = CP.noise_scale(x, 48)
+    white = CP.NoiseScale(sc.sd, sc.rho, sc.ar1_inflation, sc.sd ** 2, 48)
+    assert len(CP.segment(x, 48, scale=white).changes) > 10
+    assert len(CP.segment(x, 48, scale=sc).changes) == 0
+
+
+def test_noise_scale_on_ar1():
+    x = series(4, ())[:, None]
+    sc = CP.noise_scale(x, 48)
+    # AR(1), rho 0.9, sd 0.4: long-run variance sd^2 (1 + rho) / (1 - rho) = 3.04 mbar^2.
+    # Measured (seed 4): sd 0.404, rho 0.902; lr_var over seeds 0-19 2.19-6.16 (0.72-2.02 x
+    # the AR(1) value: the block estimate is noisy with 45 blocks and the max is taken).
+    # Margins: 10 % on sd, 0.03 on rho, [0.5, 2.5] x on lr_var.
+    assert sc.sd[0] == pytest.approx(0.4, rel=0.1)
+    assert sc.rho[0] == pytest.approx(0.9, abs=0.03)
+    assert 0.5 * 3.04 <= sc.lr_var[0] <= 2.5 * 3.04
+
+
+def test_stable_stretches_are_the_longest_segments():
+    seg = CP.segment(series(0)[:, None], 48)
+    st = seg.stable_stretches(2)
+    edges = [0] + [t for t, _ in STEPS] + [N]
+    lengths = sorted(np.diff(edges))[::-1]
+    assert [b - a for a, b in st] == pytest.approx(lengths[:2], abs=100)
