@@ -109,3 +109,45 @@ def test_readme_uci_figures(uci_result):
     assert 100 * rms["TEY"] == pytest.approx(tey, abs=0.05)
     assert 100 * best["shrinkage"] == pytest.approx(shrink, abs=0.5)
     assert 100 * r["drift"]["step"]["TEY"] == pytest.approx(step, abs=0.05)
+
+
+@pytest.fixture(scope="module")
+def withheld_events(data):
+    """Events found without AFDP (the column is NaN during the diagnosis), scored afterwards.
+    ~1 min CPU (calibration + event analysis; the candidate ranking is not needed here)."""
+    from gt_twin.gap import uci_events as E
+
+    C = F.calibrated(withhold=("AFDP",))
+    assert np.isnan(C.D["AFDP"]).all() and np.isfinite(C.hidden["AFDP"]).all()
+    state = {"D": C.D, "des": C.des, "base": C.base, "Ym": C.Ym, "hidden": C.hidden}
+    return E.analyse_events(state, ("AFDP",))
+
+
+def test_withheld_scoring_structure(withheld_events):
+    from gt_twin.gap import uci_events as E
+
+    ev = withheld_events
+    w = ev["withheld"]["dP_filter"]
+    assert w["column"] == "AFDP" and w["effect"] == "inlet_filter_dp"
+    assert ev["witness"]["AFDP"]["withheld_from_diagnosis"]
+    assert not ev["witness"]["GTEP"]["withheld_from_diagnosis"]
+    assert w["matched"] + w["missed"] == len(w["steps"])
+    named = {e["row"] for e in ev["events"] if e["verdict"] == "inlet_filter_dp"}
+    assert w["events_named"] == len(named)
+    for m in w["matches"]:
+        assert abs(m["timing_error_rows"]) <= E.MATCH_ROWS and m["event_row"] in named
+        assert np.sign(m["fitted_mbar"]) == np.sign(m["size_mbar"])
+    assert set(w["named_not_explained"]) <= named
+    for s in w["steps"]:
+        d = s["detectability"]
+        assert d["positions"] > 0
+        for k in ("detection_rate", "named_rate", "false_positive_rate", "false_named_rate"):
+            assert 0.0 <= d[k] <= 1.0
+    for e in ev["events"]:
+        assert isinstance(e["at_gap"], bool) and e["verdict"]
+        assert e["interval_rows"][0] <= e["row"] <= e["interval_rows"][1]
+    # the record's clear filter changes (AFDP drops >= 1 mbar; measured: rows 14074, 20666,
+    # 28444, -1.44 / -2.24 / -1.46 mbar, visible in the raw record) are among its own steps
+    fc = w["filter_changes"]["rows"]
+    for row in (14074, 20666, 28444):
+        assert any(abs(r - row) <= E.MATCH_ROWS for r in fc), fc

@@ -4,10 +4,15 @@ Reads ``gt_2011.csv`` ... ``gt_2015.csv`` from ``--data`` (default
 ``../shared/data/uci_gas_turbine_emissions`` next to the repository, or ``$GT_TWIN_UCI_DATA``;
 download from the UCI Machine Learning Repository, DOI 10.24432/C5WC95, CC BY 4.0,
 Kaya, Tüfekci & Uzun 2019), re-designs the twin for that unit, fits on 2011-2013 and
-diagnoses 2014-2015 (docs/gap.md). ``--json`` keys: ``data``, ``design``, ``calibration``,
+diagnoses 2014-2015 (docs/gap.md), then finds the events in time (change points of the
+reference-relative residual, what changed at each; docs/uci.md). ``--withhold dP_filter``
+(``P_back``) runs everything without AFDP (GTEP) and only afterwards scores the events
+against that channel's own steps. ``--json`` keys: ``data``, ``design``, ``calibration``,
 ``noise``, ``baseline_yearly``, ``drift``, ``ranking`` [{``effect``, ``params``, ``shrinkage``,
-``dbic``, ``per_channel``}], ``combined``, ``combined_yearly``, ``where``, ``limits``,
-``report`` (with ``--report DIR``), ``wall_s``.
+``dbic``, ``per_channel``}], ``combined``, ``combined_yearly``, ``where``, ``events``
+{``method``, ``events``, ``verdicts``, ``stable_stretches``, ``step_2013_2014``,
+``noise_vs_baselines``, ``witness``, ``withheld``}, ``limits``, ``report`` (with
+``--report``/``--out DIR``), ``wall_s``.
 """
 
 from __future__ import annotations
@@ -48,7 +53,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--data", default=None,
                    help="folder with gt_2011.csv ... gt_2015.csv (default: "
                         "../shared/data/uci_gas_turbine_emissions or $GT_TWIN_UCI_DATA)")
-    p.add_argument("--report", default=None, help="write report.md and PNGs into this folder")
+    p.add_argument("--report", "--out", dest="report", default=None,
+                   help="write report.md and PNGs into this folder")
+    p.add_argument("--withhold", action="append", default=[], choices=["dP_filter", "P_back"],
+                   help="run the diagnosis without this channel (AFDP / GTEP), then score the "
+                        "events against its own steps (repeatable)")
 
 
 def _plot(res: dict, out: Path) -> dict[str, str]:
@@ -148,18 +157,29 @@ def _markdown(res: dict, figs: dict[str, str]) -> str:
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
-    from gt_twin.gap import uci_fit
+    import time
 
-    res = uci_fit.analyse(args.data, progress=progress)
+    from gt_twin.gap import uci as U
+    from gt_twin.gap import uci_events, uci_fit
+    from gt_twin.gap import uci_report as R
+
+    t0 = time.perf_counter()
+    cols = tuple(dict.fromkeys(U.WITHHOLD[w] for w in args.withhold))
+    res = uci_fit.analyse(args.data, progress=progress, withhold=cols)
+    ev = uci_events.analyse_events(res["series"]["state"], cols, progress=progress)
     res["limits"] = LIMITS
     if args.report:
         out = Path(args.report)
         out.mkdir(parents=True, exist_ok=True)
         figs = _plot(res, out)
+        figs |= R.plot_events(res, ev, out)
         md = out / "report.md"
-        md.write_text(_markdown(res, figs))
+        md.write_text(_markdown(res, figs) + "\n" + R.markdown(ev, figs))
         res["report"] = {"markdown": str(md), **figs}
+    ev.pop("series")
+    res["events"] = ev
     res.pop("series")
+    res["wall_s"] = time.perf_counter() - t0
     comb = res["combined"]
     lines = [f"uci: {res['data']['rows']} rows; fitted twin held-out RMS " + ", ".join(
         f"{c} {v['rms_before']:.2%}" for c, v in res["ranking"][0]["per_channel"].items())]
@@ -168,5 +188,6 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                      f"{r['dbic']:12.0f}  {r['params']}")
     if comb:
         lines.append(f"  combined: {comb['effect']}: shrinkage {comb['shrinkage']:.1%}")
+    lines += R.summary_lines(ev)
     res["summary"] = "\n".join(lines)
     return res

@@ -31,6 +31,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
 from gt_twin.gap.stats import robust_std
 
@@ -93,13 +94,51 @@ class _Cost:
         Z0 = np.where(ok, Z, 0.0)
         self.S1 = np.vstack([np.zeros(Z.shape[1]), np.cumsum(Z0, axis=0)])
         self.S2 = np.vstack([np.zeros(Z.shape[1]), np.cumsum(Z0 * Z0, axis=0)])
-        self.N = np.vstack([np.zeros(Z.shape[1]), np.cumsum(ok, axis=0)])
+        self.N = np.vstack([np.zeros(Z.shape[1]), np.cumsum(ok, axis=0)]).astype(float)
 
-    def __call__(self, s: np.ndarray | int, t: int) -> np.ndarray:
-        s = np.atleast_1d(s)
+    def __call__(self, s: np.ndarray | int, t: np.ndarray | int) -> np.ndarray:
+        """Cost of the segments [s, t) (arrays broadcast)."""
+        s, t = np.atleast_1d(s), np.atleast_1d(t)
         n = np.maximum(self.N[t] - self.N[s], 1.0)
         s1 = self.S1[t] - self.S1[s]
         return np.sum(self.S2[t] - self.S2[s] - s1 * s1 / n, axis=-1)
+
+
+@njit(cache=True)
+def _pelt(S1, S2, N, beta, min_size):  # pragma: no cover - jitted
+    n = S1.shape[0] - 1
+    d = S1.shape[1]
+    F = np.full(n + 1, np.inf)
+    F[0] = -beta
+    last = np.zeros(n + 1, dtype=np.int64)
+    cand = np.zeros(n + 1, dtype=np.int64)
+    c = np.zeros(n + 1)
+    m = 1  # candidates: cand[:m]
+    for t in range(min_size, n + 1):
+        s_new = t - min_size
+        if s_new >= min_size:  # every candidate leaves at least min_size rows to t
+            cand[m] = s_new
+            m += 1
+        best = np.inf
+        for i in range(m):
+            s = cand[i]
+            v = F[s]
+            for j in range(d):
+                k = max(N[t, j] - N[s, j], 1.0)
+                a = S1[t, j] - S1[s, j]
+                v += S2[t, j] - S2[s, j] - a * a / k
+            c[i] = v
+            if v < best:
+                best = v
+                last[t] = s
+        F[t] = best + beta
+        k = 0
+        for i in range(m):  # PELT pruning (K = 0 for this cost)
+            if c[i] <= F[t]:
+                cand[k] = cand[i]
+                k += 1
+        m = k
+    return last
 
 
 def pelt(Z: np.ndarray, beta: float, min_size: int) -> list[int]:
@@ -109,19 +148,7 @@ def pelt(Z: np.ndarray, beta: float, min_size: int) -> list[int]:
     if n < 2 * min_size:
         return []
     cost = _Cost(Z)
-    F = np.full(n + 1, np.inf)
-    F[0] = -beta
-    last = np.zeros(n + 1, dtype=np.int64)
-    cand = np.array([0], dtype=np.int64)
-    for t in range(min_size, n + 1):
-        s_new = t - min_size
-        if s_new >= min_size:  # every candidate leaves at least min_size rows to t
-            cand = np.append(cand, s_new)
-        c = F[cand] + cost(cand, t)
-        k = int(np.argmin(c))
-        F[t] = c[k] + beta
-        last[t] = cand[k]
-        cand = cand[c <= F[t]]  # PELT pruning (K = 0 for this cost)
+    last = _pelt(cost.S1, cost.S2, cost.N, float(beta), int(min_size))
     cps = []
     t = n
     while t > 0:
@@ -167,7 +194,7 @@ def _profile(cost: _Cost, a: int, b: int, min_size: int) -> tuple[int, int]:
     taus = np.arange(a + min_size, b - min_size + 1)
     if taus.size == 0:
         return (a, b)
-    c = np.array([cost(a, int(t))[0] + cost(int(t), b)[0] for t in taus])
+    c = cost(a, taus) + cost(taus, b)
     w = np.exp(-(c - c.min()) / 2.0)
     cw = np.cumsum(w) / w.sum()
     lo = taus[min(int(np.searchsorted(cw, (1 - LEVEL) / 2)), taus.size - 1)]

@@ -39,8 +39,10 @@ from gt_twin.gap.stats import chi2_sf, robust_std
 from gt_twin.model import layout as L
 
 REF_YEARS = (2011, 2012, 2013)  # the reference window (the calibration years)
+REF_BLOCK = 24  # rows, block means the discrepancy is fitted on
 MIN_ROWS = 48  # rows (hours), shortest segment between change points
 WINDOW = 336  # rows each side of an event for its step fit (two weeks of hours)
+LOCAL_ROWS = 48  # rows each side of a witness step for its local size
 MATCH_ROWS = 48  # rows, time tolerance of a match with the withheld channel's steps
 GAP_Z = 8.0  # robust sd of the hour-to-hour ambient change that marks a gap
 SHRINK_MIN = 0.9  # noise-weighted share of the step the named effect must remove
@@ -64,6 +66,11 @@ STEP_EFFECTS = {
     "sensor_bias[TAT]": ("sensor", "%", "TAT reads +1 %"),
     "sensor_bias[TEY]": ("sensor", "%", "power meter reads +1 %"),
 }
+# plausible step sizes (|value| in the effect's unit): a fit beyond is not named
+PLAUSIBLE = {"inlet_filter_dp": 5.0, "compressor_fouling": 5.0, "turbine_erosion": 5.0,
+             "exhaust_back_pressure": 20.0, "ambient_humidity": 5.0,
+             "firing_temperature": 20.0, "t7_setpoint": 10.0, "sensor_bias[CDP]": 3.0,
+             "sensor_bias[TAT]": 3.0, "sensor_bias[TEY]": 3.0}
 NOT_OBSERVABLE = {
     "fuel_lhv_drift": "no fuel flow: at the controller's TIT a heating-value change moves only "
                       "the fuel flow",
@@ -108,15 +115,18 @@ class Reference:
 
 
 def learn_reference(X: np.ndarray, R: np.ndarray, rows: np.ndarray) -> Reference:
-    """The discrepancy per channel on the reference rows (4 contiguous time folds)."""
+    """The discrepancy per channel on block means (:data:`REF_BLOCK` rows) of the reference
+    rows (4 contiguous time folds); hourly rows are too correlated to fit on one by one."""
     use = rows & np.all(np.isfinite(R), axis=1)
-    Xr = X[use]
+    idx = np.flatnonzero(use).astype(float)
+    B, _ = DZ.block_means(idx, np.column_stack([X[use], R[use]]), float(REF_BLOCK))
+    Xr, Rr = B[:, :X.shape[1]], B[:, X.shape[1]:]
     mu, sd = Xr.mean(axis=0), Xr.std(axis=0)
     sd = np.where(sd < 1e-9, 1.0, sd)
     Z = (Xr - mu) / sd
     k = np.minimum((np.arange(Z.shape[0]) * DZ.FOLDS) // Z.shape[0], DZ.FOLDS - 1)
     folds = [k == j for j in range(DZ.FOLDS)]
-    return Reference(mu, sd, [DZ.fit_channel(Z, R[use, c], folds) for c in range(R.shape[1])])
+    return Reference(mu, sd, [DZ.fit_channel(Z, Rr[:, c], folds) for c in range(R.shape[1])])
 
 
 def signatures(des: U.Design, D: U.UciData, base: U.Variation, Ym: np.ndarray,
@@ -171,11 +181,13 @@ def fit_step(r: np.ndarray, J: dict[str, np.ndarray], X: np.ndarray, ref: Refere
         sws = float(np.sum(s * s * w))
         if not np.isfinite(sws) or sws <= 0:
             continue
-        th = float(np.sum(s * w * d)) / sws
+        th_free = float(np.sum(s * w * d)) / sws
+        th = min(max(th_free, -PLAUSIBLE[k]), PLAUSIBLE[k])  # 1-D constrained least squares
         e = d - th * s
         chi = float(np.sum(e * e * w))
         fits.append({"effect": k, "value": th, "se": 1.0 / math.sqrt(sws),
                      "unit": STEP_EFFECTS[k][1], "chi2": chi,
+                     "at_plausible_bound": bool(th != th_free),
                      "shrinkage": 1.0 - math.sqrt(chi / chi0) if chi0 > 0 else 0.0})
     fits.sort(key=lambda f: f["chi2"])
     if fits:
@@ -186,7 +198,8 @@ def fit_step(r: np.ndarray, J: dict[str, np.ndarray], X: np.ndarray, ref: Refere
     best = fits[0] if fits else None
     if p_step > ALPHA:
         verdict = "model_form"
-    elif best and best["shrinkage"] >= SHRINK_MIN and chi2_sf(best["chi2"], d.size - 1) > ALPHA:
+    elif best and best["shrinkage"] >= SHRINK_MIN and not best["at_plausible_bound"] \
+            and chi2_sf(best["chi2"], d.size - 1) > ALPHA:
         verdict = best["effect"]
     else:
         verdict = "unexplained"
@@ -275,6 +288,7 @@ def analyse_events(state: dict, withhold: tuple[str, ...] = (), progress=None) -
         ev["size_TEY_MW"] = float(c.size[2] * tey)
         ev.update(f)
         events.append(ev)
+    excursions(events)
     verdicts: dict[str, int] = {}
     for e in events:
         verdicts[e["verdict"]] = verdicts.get(e["verdict"], 0) + 1
@@ -295,15 +309,30 @@ def analyse_events(state: dict, withhold: tuple[str, ...] = (), progress=None) -
         "noise_vs_baselines": noise_vs_baselines(D, r, refrows, gap_rows),
     }
     hidden = state.get("hidden", {})
-    scores = {}
-    for col in withhold:
-        say(f"uci events: scoring against the withheld {col} ({time.perf_counter() - t0:.0f} s)")
-        scores[WITHHELD_NAME[col]] = score_withheld(D, hidden[col], col, r, J, X, ref, seg,
-                                                    events, gap_rows)
-    out["withheld"] = scores or None
+    witness = {}
+    for col in WITHHELD_EFFECT:  # after the diagnosis: the recorded channels' own steps
+        y = hidden.get(col, D.cols[col])
+        say(f"uci events: scoring against {col} ({time.perf_counter() - t0:.0f} s)")
+        witness[col] = score_withheld(D, y, col, r, J, X, ref, seg, events, gap_rows)
+        witness[col]["withheld_from_diagnosis"] = col in withhold
+    out["witness"] = witness
+    out["withheld"] = {WITHHELD_NAME[c]: witness[c] for c in withhold} or None
     out["series"] = {"r": r, "R": R}
     out["wall_s"] = time.perf_counter() - t0
     return out
+
+
+def excursions(events: list[dict]) -> None:
+    """Mark pairs of consecutive events within WINDOW rows whose TEY steps cancel (the sum
+    below half of either): a temporary excursion of the operating mode, not a lasting
+    change."""
+    for e in events:
+        e["excursion"] = False
+    for a, b in zip(events[:-1], events[1:], strict=True):
+        sa, sb = a["size"]["TEY"], b["size"]["TEY"]
+        if b["row"] - a["row"] <= WINDOW and sa * sb < 0 and \
+                abs(sa + sb) < 0.5 * min(abs(sa), abs(sb)):
+            a["excursion"] = b["excursion"] = True
 
 
 def step_2013_2014(D: U.UciData, r, J, X, ref, seg, state) -> dict:
@@ -379,8 +408,12 @@ def score_withheld(D: U.UciData, y: np.ndarray, col: str, r, J, X, ref, seg,
     eff = WITHHELD_EFFECT[col]
     yc, corr = load_corrected(y, D)
     sw = CP.segment(yc[:, None], MIN_ROWS)
-    steps = [{**_change_json(D, c, [col], gap_rows), "size_mbar": float(c.size[0])}
-             for c in sw.changes]
+    steps = []
+    for c in sw.changes:  # size: the local level change (LOCAL_ROWS each side; on a
+        t = c.index      # sawtooth the segment means understate a filter change)
+        loc = float(np.mean(yc[t:t + LOCAL_ROWS]) - np.mean(yc[max(t - LOCAL_ROWS, 0):t]))
+        steps.append({**_change_json(D, c, [col], gap_rows), "size_mbar": loc,
+                      "size_segment_means_mbar": float(c.size[0])})
     named = [e for e in events if e["verdict"] == eff]
     matches, misses = [], []
     for s in steps:
@@ -424,6 +457,7 @@ def score_withheld(D: U.UciData, y: np.ndarray, col: str, r, J, X, ref, seg,
             "steps": steps, "events_named": len(named),
             "matches": matches, "matched": len(matches), "missed": len(misses),
             "missed_rows": misses, "named_not_explained": unexplained,
+            "steps_with_any_event": sum(s["found_any_event_within"] for s in steps),
             "timing_error_rows_median": float(np.median(te)) if te else None,
             "filter_changes": None if col != "AFDP" else {
                 "threshold_mbar": -FILTER_CHANGE_MBAR, "count": len(filt),

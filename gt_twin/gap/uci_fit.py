@@ -232,37 +232,64 @@ def drift(D: U.UciData, R: np.ndarray, train: np.ndarray, test: np.ndarray) -> d
     return out
 
 
-def analyse(data_dir=None, progress=None, withhold: tuple[str, ...] = ()) -> dict:
-    """The whole UCI analysis (see the module docstring); JSON-ready, plus series.
+@dataclass
+class Calibrated:
+    """The fitted twin (null model) of the UCI unit and the data it was made from."""
 
-    ``withhold``: data columns (AFDP, GTEP) the analysis must not read: the design uses
-    :data:`gt_twin.gap.uci.ASSUMED` for them and candidates driven by them are left out."""
-    t0 = time.perf_counter()
-    say = progress or (lambda s: None)
+    D: U.UciData
+    des: U.Design
+    cal: Model
+    base: U.Variation
+    Ym: np.ndarray
+    ref: dict
+    R_design: np.ndarray
+    hidden: dict[str, np.ndarray]  # withheld columns, read only after the diagnosis
+    nfev: int
+
+
+def calibrated(data_dir=None, withhold: tuple[str, ...] = (), say=None) -> Calibrated:
+    """Load, re-design the twin on 2011-2013 and fit its off-design structure there.
+
+    ``withhold``: data columns (AFDP, GTEP) the analysis must not read: they are replaced by
+    NaN (any use would show as failed rows) and the design uses
+    :data:`gt_twin.gap.uci.ASSUMED` for them; the originals are kept in ``hidden``."""
+    say = say or (lambda s: None)
     D = U.load(data_dir)
-    hidden = {c: D.cols[c] for c in withhold}  # kept for the scoring after the diagnosis
-    for c in withhold:  # NaN: any use of a withheld column would show as a failed run
+    hidden = {c: D.cols[c] for c in withhold}
+    for c in withhold:
         D.cols[c] = np.full(len(D), np.nan)
     train = np.isin(D.year, U.TRAIN_YEARS)
-    test = np.isin(D.year, U.TEST_YEARS)
-    Dtr = D.subset(train)
-    des = U.design_engine(Dtr, withhold)
-    cands = [c for c in CANDIDATES if not set(c.reads) & set(withhold)]
+    des = U.design_engine(D.subset(train), withhold)
     say("uci: design point " + "; ".join(des.notes))
     Ym = U.measured_si(D)
-    fit_rows = np.flatnonzero(train)[::U.FIT_EVERY]
-    Dfit = D.subset(fit_rows)
-    Yfit = Ym[fit_rows]
     Ys_design, _ = U.simulate(des, D)
     R_design = U.residuals(Ym, Ys_design)
     sig_design = U.noise_levels(R_design[train])
     ref = {"AFDP": des.reference["AFDP"], "sigma0": float(des.engine.p[L.P_SIGMA0]),
            "humidity": float(des.engine.gas.humidity)}
     cal_rows = np.flatnonzero(train)[::2 * U.FIT_EVERY]
-    Dcal = D.subset(cal_rows)
-    cal, nf = fit((OFF_DESIGN,), des, Dcal, Ym[cal_rows], sig_design, ref, U.Variation())
+    cal, nf = fit((OFF_DESIGN,), des, D.subset(cal_rows), Ym[cal_rows], sig_design, ref,
+                  U.Variation())
     base = cal.variation(D, ref, U.Variation())
     say(f"uci: off-design calibration {cal.params()['off_design']} ({nf} evaluations)")
+    return Calibrated(D, des, cal, base, Ym, ref, R_design, hidden, nf)
+
+
+def analyse(data_dir=None, progress=None, withhold: tuple[str, ...] = ()) -> dict:
+    """The whole UCI analysis (see the module docstring); JSON-ready, plus series.
+
+    ``withhold``: data columns (AFDP, GTEP) the analysis must not read (:func:`calibrated`);
+    candidates driven by them are left out."""
+    t0 = time.perf_counter()
+    say = progress or (lambda s: None)
+    C = calibrated(data_dir, withhold, say)
+    D, des, cal, base, Ym, ref, R_design = C.D, C.des, C.cal, C.base, C.Ym, C.ref, C.R_design
+    train = np.isin(D.year, U.TRAIN_YEARS)
+    test = np.isin(D.year, U.TEST_YEARS)
+    cands = [c for c in CANDIDATES if not set(c.reads) & set(withhold)]
+    fit_rows = np.flatnonzero(train)[::U.FIT_EVERY]
+    Dfit = D.subset(fit_rows)
+    Yfit = Ym[fit_rows]
     Ys0, st0 = U.simulate(des, D, base)
     R0 = U.residuals(Ym, Ys0)
     sig = U.noise_levels(R0[train])
@@ -308,6 +335,7 @@ def analyse(data_dir=None, progress=None, withhold: tuple[str, ...] = ()) -> dic
                    "t7_set_K": des.t7_set, "notes": des.notes,
                    "eta_turbine": des.engine.design_solution["etaG"]},
         "calibration": {"off_design": cal.params()["off_design"], "doc": OFF_DESIGN.doc,
+                        "evaluations": C.nfev,
                         "design_twin_yearly": yearly(D, R_design),
                         "igv_stop_rows": int((st0 == 1).sum()),
                         "failed_rows": int((st0 == 2).sum())},
@@ -324,6 +352,6 @@ def analyse(data_dir=None, progress=None, withhold: tuple[str, ...] = ()) -> dic
     }
     out["series"] = {"R0": R0, "R_best": combo["R"] if combo else R0, "year": D.year,
                      "hours": D.hours, "TEY": D["TEY"],
-                     "state": {"D": D, "des": des, "base": base, "Ym": Ym, "Ys0": Ys0,
-                               "train": train, "hidden": hidden}}
+                     "state": {"D": D, "des": des, "base": base, "Ym": Ym,
+                               "hidden": C.hidden}}
     return out
