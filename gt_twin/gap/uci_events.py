@@ -45,9 +45,10 @@ WINDOW = 336  # rows each side of an event for its step fit (two weeks of hours)
 LOCAL_ROWS = 48  # rows each side of a witness step for its local size
 MATCH_ROWS = 48  # rows, time tolerance of a match with the withheld channel's steps
 GAP_Z = 8.0  # robust sd of the hour-to-hour ambient change that marks a gap
-SHRINK_MIN = 0.9  # noise-weighted share of the step the named effect must remove
+SHRINK_MIN = 0.5  # noise-weighted share of the step the named effect must remove
 ALPHA = 0.01  # chi^2 tail: step within noise (model_form) / remainder within noise
 FILTER_CHANGE_MBAR = 1.0  # an AFDP drop at least this large is a filter change
+REFERENCE_STEPS_PCT = (0.5, 1.0, 2.0, 4.0)  # power-meter steps for the finder's power
 N_INJECT = 20  # event-free positions per injected step (detectability)
 INJECT_HALF = 500  # rows each side of an injection position (the window segmented)
 
@@ -308,6 +309,14 @@ def analyse_events(state: dict, withhold: tuple[str, ...] = (), progress=None) -
         "step_2013_2014": step_2013_2014(D, r, J, X, ref, seg, state),
         "noise_vs_baselines": noise_vs_baselines(D, r, refrows, gap_rows),
     }
+    # the finder's power on this record: power-meter steps injected at event-free positions
+    pos = free_positions(seg, gap_rows, len(D))
+    out["detectability_reference"] = {
+        "effect": "sensor_bias[TEY]", "positions": int(pos.size),
+        "false_positive_rate": _detect(r, J, X, ref, seg, pos, None, "sensor_bias[TEY]")["found"],
+        "steps": [{"size_pct": a, "size_MW_median": float(a / 100 * np.median(D["TEY"])),
+                   **_detect(r, J, X, ref, seg, pos, a, "sensor_bias[TEY]")}
+                  for a in REFERENCE_STEPS_PCT]}
     hidden = state.get("hidden", {})
     witness = {}
     for col in WITHHELD_EFFECT:  # after the diagnosis: the recorded channels' own steps
@@ -437,14 +446,7 @@ def score_withheld(D: U.UciData, y: np.ndarray, col: str, r, J, X, ref, seg,
     step_rows = np.array([s["row"] for s in steps], dtype=int)
     unexplained = [int(e["row"]) for e in named if not near(e["row"], step_rows)]
     # detectability of each step size on the twin's residuals
-    busy = np.concatenate([np.array([c.index for c in seg.changes], dtype=int), step_rows,
-                           gap_rows])
-    cand_p = np.arange(INJECT_HALF, len(D) - INJECT_HALF, 97)
-    dist = np.min(np.abs(cand_p[:, None] - busy[None, :]), axis=1) if busy.size else \
-        np.full(cand_p.size, 10 ** 9)
-    free = cand_p[dist > WINDOW + MATCH_ROWS]
-    pos = free[np.linspace(0, free.size - 1, min(N_INJECT, free.size)).astype(int)] \
-        if free.size else free
+    pos = free_positions(seg, np.concatenate([step_rows, gap_rows]), len(D))
     fp = _detect(r, J, X, ref, seg, pos, None, eff)
     for s in steps:
         d = _detect(r, J, X, ref, seg, pos, s["size_mbar"], eff)
@@ -464,6 +466,20 @@ def score_withheld(D: U.UciData, y: np.ndarray, col: str, r, J, X, ref, seg,
                 "matched": sum(1 for s in filt if s["row"] in {m["step_row"] for m in matches}),
                 "rows": [s["row"] for s in filt]},
             "noise": sw.scale.summary()}
+
+
+def free_positions(seg: CP.Segmentation, busy: np.ndarray, n: int) -> np.ndarray:
+    """N_INJECT positions spread over the record, none within WINDOW + MATCH_ROWS rows of a
+    found change point or of a row in ``busy`` (witness steps, gaps)."""
+    busy = np.concatenate([np.array([c.index for c in seg.changes], dtype=int),
+                           busy.astype(int)])
+    cand_p = np.arange(INJECT_HALF, n - INJECT_HALF, 97)
+    dist = np.min(np.abs(cand_p[:, None] - busy[None, :]), axis=1) if busy.size else \
+        np.full(cand_p.size, 10 ** 9)
+    free = cand_p[dist > WINDOW + MATCH_ROWS]
+    if not free.size:
+        return free
+    return free[np.linspace(0, free.size - 1, min(N_INJECT, free.size)).astype(int)]
 
 
 def _detect(r, J, X, ref, seg, pos, size, eff) -> dict:
