@@ -333,15 +333,23 @@ def analyse_events(state: dict, withhold: tuple[str, ...] = (), progress=None) -
 
 def excursions(events: list[dict]) -> None:
     """Mark pairs of consecutive events within WINDOW rows whose TEY steps cancel (the sum
-    below half of either): a temporary excursion of the operating mode, not a lasting
-    change."""
+    below half of either): a temporary excursion, not a lasting change. A pair named as
+    the same effect with opposite signs keeps the name (that effect for a while, e.g. a
+    set point changed and restored); any other pair is ``model_form`` (a temporary
+    operating mode the twin does not have: two different step effects that happen to
+    cancel are not a physical explanation). ``verdict_step`` keeps the per-event verdict."""
     for e in events:
         e["excursion"] = False
+        e["verdict_step"] = e["verdict"]
     for a, b in zip(events[:-1], events[1:], strict=True):
         sa, sb = a["size"]["TEY"], b["size"]["TEY"]
         if b["row"] - a["row"] <= WINDOW and sa * sb < 0 and \
                 abs(sa + sb) < 0.5 * min(abs(sa), abs(sb)):
             a["excursion"] = b["excursion"] = True
+            same = a["verdict_step"] == b["verdict_step"] and a["verdict_step"] in STEP_EFFECTS \
+                and a["ranking"][0]["value"] * b["ranking"][0]["value"] < 0
+            if not same:
+                a["verdict"] = b["verdict"] = "model_form"
 
 
 def step_2013_2014(D: U.UciData, r, J, X, ref, seg, state) -> dict:
