@@ -151,3 +151,26 @@ def test_withheld_scoring_structure(withheld_events):
     fc = w["filter_changes"]["rows"]
     for row in (14074, 20666, 28444):
         assert any(abs(r - row) <= E.MATCH_ROWS for r in fc), fc
+
+
+def _ev(row, tey, verdict, value):
+    return {"row": row, "size": {"TEY": tey}, "verdict": verdict,
+            "ranking": [{"value": value}]}
+
+
+def test_excursion_pairs():
+    """No data needed: a step and its return within the window is an excursion; two
+    different effects cancelling are model_form, one effect and its reverse keeps its name,
+    a lasting step is untouched."""
+    from gt_twin.gap import uci_events as E
+
+    evs = [_ev(1000, -0.03, "compressor_fouling", 2.7), _ev(1060, 0.03, "t7_setpoint", -6.8),
+           _ev(5000, 0.02, "t7_setpoint", -3.0), _ev(5100, -0.021, "t7_setpoint", 3.1),
+           _ev(9000, 0.04, "firing_temperature", 7.0),
+           _ev(9000 + E.WINDOW + 1, -0.04, "firing_temperature", -7.0)]
+    E.excursions(evs)
+    assert [e["excursion"] for e in evs] == [True, True, True, True, False, False]
+    assert [e["verdict"] for e in evs] == ["model_form", "model_form", "t7_setpoint",
+                                           "t7_setpoint", "firing_temperature",
+                                           "firing_temperature"]
+    assert evs[0]["verdict_step"] == "compressor_fouling"

@@ -17,8 +17,10 @@
    windows' operating points). Ranked by chi^2; confidence = the Akaike weight.
    Verdict: ``model_form`` when the step is within that variance (chi^2 tail > ALPHA: an
    operating-point change the reference-relative model cannot tell from the twin's own
-   error), the best effect when it removes >= SHRINK_MIN of the step (noise-weighted) and
-   leaves a chi^2 within the noise, else ``unexplained``.
+   error), the best effect when it removes >= SHRINK_MIN of the step (noise-weighted), is
+   not at its plausible bound and leaves a chi^2 within the noise, else ``unexplained``;
+   then excursion pairs (:func:`excursions`) of two different effects become
+   ``model_form``.
 4. **Gaps** in the record (outages, restarts: the hours below 100 MWh were removed) are rows
    where an ambient channel jumps from the previous row by more than :data:`GAP_Z` robust
    sd of its hour-to-hour change; events within :data:`MATCH_ROWS` of one are marked.

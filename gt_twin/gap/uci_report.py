@@ -26,6 +26,11 @@ def _witness_note(ev: dict, row: int) -> str:
     return "; ".join(out) or "no step"
 
 
+def _te(w: dict) -> str:
+    t = w["timing_error_rows_median"]
+    return "none (no match)" if t is None else f"{t:.0f} rows"
+
+
 def plot_events(res: dict, ev: dict, out: Path) -> dict[str, str]:
     """uci_events.png: daily means of the reference-relative residual per channel, the
     events (colour = verdict), gaps (ticks) and the witness channels' steps."""
@@ -108,7 +113,7 @@ def markdown(ev: dict, figs: dict[str, str]) -> str:
               f"removed); events named `{w['effect']}`: {w['events_named']}; matched "
               f"{w['matched']}, missed {w['missed']}, named but not explained by "
               f"{w['column']}: {len(w['named_not_explained'])}; median timing error "
-              f"{w['timing_error_rows_median']} rows.", "",
+              f"{_te(w)}.", "",
               "| row | approx. date | size mbar | at gap | any event within 48 rows | "
               "injected: detected | named | false positives |", "|---|---|---|---|---|---|---|---|"]
         for s in w["steps"]:
