@@ -10,9 +10,12 @@ reference-relative residual, what changed at each; docs/uci.md). ``--withhold dP
 against that channel's own steps. ``--json`` keys: ``data``, ``design``, ``calibration``,
 ``noise``, ``baseline_yearly``, ``drift``, ``ranking`` [{``effect``, ``params``, ``shrinkage``,
 ``dbic``, ``per_channel``}], ``combined``, ``combined_yearly``, ``where``, ``events``
-{``method``, ``events``, ``verdicts``, ``stable_stretches``, ``step_2013_2014``,
-``noise_vs_baselines``, ``witness``, ``withheld``}, ``limits``, ``report`` (with
-``--report``/``--out DIR``), ``wall_s``.
+[{``row``, ``year``, ``approx_date``, ``effect`` (= ``verdict``), ``size``, ``z``,
+``interval_rows``, ``at_gap``, ``excursion``, ``ranking``, ...}], ``score`` (the withheld
+channels' scores, null without ``--withhold``), ``event_analysis`` {``method``,
+``verdicts``, ``stable_stretches``, ``step_2013_2014``, ``noise_vs_baselines``,
+``detectability_reference``, ``witness``, ``withheld``, ``gaps``, ``per_channel``},
+``limits``, ``report`` (with ``--report``/``--out DIR``), ``wall_s``.
 """
 
 from __future__ import annotations
@@ -177,7 +180,11 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         md.write_text(_markdown(res, figs) + "\n" + R.markdown(ev, figs))
         res["report"] = {"markdown": str(md), **figs}
     ev.pop("series")
-    res["events"] = ev
+    for e in ev["events"]:
+        e["effect"] = e["verdict"]  # the contract's key (../shared/design/contracts.md)
+    res["events"] = ev.pop("events")
+    res["score"] = ev["withheld"]
+    res["event_analysis"] = ev
     res.pop("series")
     res["wall_s"] = time.perf_counter() - t0
     comb = res["combined"]
@@ -188,6 +195,6 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                      f"{r['dbic']:12.0f}  {r['params']}")
     if comb:
         lines.append(f"  combined: {comb['effect']}: shrinkage {comb['shrinkage']:.1%}")
-    lines += R.summary_lines(ev)
+    lines += R.summary_lines(ev, res["events"])
     res["summary"] = "\n".join(lines)
     return res

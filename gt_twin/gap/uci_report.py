@@ -141,9 +141,9 @@ def markdown(ev: dict, figs: dict[str, str]) -> str:
     return "\n".join(L) + "\n"
 
 
-def summary_lines(ev: dict) -> list[str]:
-    out = [f"  events: {len(ev['events'])} change points, verdicts {ev['verdicts']}, "
-           f"{sum(e['at_gap'] for e in ev['events'])} at gaps"]
+def summary_lines(ev: dict, events: list[dict]) -> list[str]:
+    out = [f"  events: {len(events)} change points, verdicts {ev['verdicts']}, "
+           f"{sum(e['at_gap'] for e in events)} at gaps"]
     for name, w in (ev.get("withheld") or {}).items():
         out.append(f"  withheld {name}: {len(w['steps'])} {w['column']} steps, matched "
                    f"{w['matched']}, missed {w['missed']}, named not explained "
