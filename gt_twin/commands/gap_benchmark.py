@@ -8,7 +8,8 @@ docs/gap.md. ``--json`` keys: ``cases``, ``confusion``, ``top1_accuracy``,
 ``median_shrinkage``, ``magnitude``, ``targets``, ``mode``, ``plant_mode``, ``ran`` (this
 call's cases), ``wall_s``, ``plant``. ``--mode grid|island`` (twin, default grid),
 ``--plant-mode``; ``--plant variant`` (cases on gt_twin.variant against a healthy reference
-of the same unit, tasks on Dask: ``--scheduler ADDRESS`` or a LocalCluster).
+of the same unit, tasks on Dask: ``--scheduler ADDRESS`` or a LocalCluster;
+``--reference-design span|head``, default span: see gt_twin.gap.benchmark).
 """
 
 from __future__ import annotations
@@ -50,6 +51,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "of --workers processes)")
     p.add_argument("--reference-s", type=float, default=1200.0,
                    help="--plant variant: healthy seconds before each case (its reference)")
+    p.add_argument("--reference-design", choices=("span", "head"), default="span",
+                   help="--plant variant: the case's references: span (default) the "
+                        "--reference-s head of its day plus a healthy day of the unit "
+                        "spanning the case's load range at its ambient; head: the head only")
     p.add_argument("--classes", default=None, metavar="A,B,...",
                    help="draw the cases from these classes only (default: all 12 library "
                         "effects, none and the out-of-library ones; 'none' = false-alarm run)")
@@ -85,7 +90,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                                     duration_s=args.duration, rate_hz=args.rate,
                                     workers=max(args.workers, 1), keep_bags=args.keep_bags,
                                     classes=classes, progress=report, mode=args.mode,
-                                    scheduler=args.scheduler, reference_s=args.reference_s)
+                                    scheduler=args.scheduler, reference_s=args.reference_s,
+                                    reference=args.reference_design)
             else:
                 ran = B.run(args.out, args.seed, args.start, args.cases,
                             duration_s=args.duration, rate_hz=args.rate,

@@ -256,6 +256,13 @@ VARIANT_CLASSES: tuple[str, ...] = ("compressor_fouling", "inlet_filter_dp", "tu
                                     "combustor_dp", "compressor_seal_wear", "p3_oscillation")
 VARIANT_PROFILES = ("load_ramp", "load_steps", "mixed", "daily")
 REFERENCE_S = 1200.0  # s of healthy operation before the effect: the case's reference bag
+# how a variant case's references are chosen: "span" (default) the head of the case's day
+# plus a healthy day of the unit that spans the case's load range at its ambient; "head"
+# only the head of the case's own day (the earlier design: it need not span the case)
+REFERENCE_DESIGNS = ("span", "head")
+SPAN_S = 1200.0  # s, the spanning reference day's recorded length
+SPAN_MARGIN_W = 5e6  # W, the spanning reference covers the case's set points by this much
+SPAN_T0_K = 0.3  # K, amplitude of the slow swing added to the case's ambient trace
 
 
 @dataclass(frozen=True)
@@ -273,6 +280,7 @@ class VariantCase:
     reference_s: float
     duration_s: float
     rate_hz: float
+    reference: str = "head"  # REFERENCE_DESIGNS
 
     @property
     def name(self) -> str:
@@ -290,11 +298,15 @@ class VariantCase:
 
 def variant_case(seed: int, case: int, duration_s: float, rate_hz: float,
                  classes: tuple[str, ...] = VARIANT_CLASSES,
-                 reference_s: float = REFERENCE_S) -> VariantCase:
+                 reference_s: float = REFERENCE_S, reference: str = "span") -> VariantCase:
     """The reproducible truth of variant case ``case`` of benchmark seed ``seed``: class
     balanced per block as :func:`case_spec`, magnitude uniform in the effect's range (sign
-    random when signed), profile, unit and day seeded."""
+    random when signed), profile, unit and day seeded; the references by ``reference``
+    (REFERENCE_DESIGNS; it changes neither the draws nor the case bag)."""
     from gt_twin.variant.effects import EFFECTS as VE
+
+    if reference not in REFERENCE_DESIGNS:
+        raise ValueError(f"reference design {reference!r}: use one of {REFERENCE_DESIGNS}")
 
     effect, rng = _draw_class(seed, case, classes, VARIANT_CLASSES, 911, "variant")
     profile = str(rng.choice(VARIANT_PROFILES))
@@ -307,7 +319,7 @@ def variant_case(seed: int, case: int, duration_s: float, rate_hz: float,
     return VariantCase(case=case, seed=int(rng.integers(2 ** 31)),
                        variant_seed=int(rng.integers(2 ** 31)), effect=effect, magnitude=mag,
                        profile=profile, reference_s=reference_s, duration_s=duration_s,
-                       rate_hz=rate_hz)
+                       rate_hz=rate_hz, reference=reference)
 
 
 def _variant_effects(cs: VariantCase) -> list:
@@ -327,26 +339,101 @@ def _split(series: Any, t_ns: int) -> tuple[Any, Any]:
                  for m in (head, ~head))
 
 
-def make_variant_case_bags(cs: VariantCase, out: Path) -> tuple[Path, Path]:
-    """Simulate the unit over reference + case and write two label-free bags: the
-    reference (before the effect starts) and the case."""
+def span_load_program(lo_w: float, hi_w: float, w_start: float, duration_s: float,
+                      rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """A healthy reference day's load set point (t s, W) spanning [lo_w, hi_w]: the moves of
+    the variant's ``mixed`` profile (holds 60-150 s, ramps at 5-15 MW/min, set-point steps
+    of 4-10 MW at 1 MW/s), its ramps aimed alternately at the low and the high end of the
+    span (and a random level between) so that the day passes through the whole range."""
+    from gt_twin.variant.profiles import STEP_RATE
+
+    t, w = [0.0], [float(np.clip(w_start, lo_w, hi_w))]
+
+    def go(target: float, rate: float) -> None:
+        target = float(np.clip(target, lo_w, hi_w))
+        dt = abs(target - w[-1]) / rate
+        if dt > 0.0:
+            t.append(t[-1] + dt)
+            w.append(target)
+
+    def hold(dt: float) -> None:
+        t.append(t[-1] + dt)
+        w.append(w[-1])
+
+    hold(float(rng.uniform(60.0, 120.0)))
+    k = 0
+    while t[-1] < duration_s:
+        target = (lo_w, hi_w, float(rng.uniform(lo_w, hi_w)))[k % 3]
+        go(target, float(rng.uniform(5e6, 15e6)) / 60.0)
+        hold(float(rng.uniform(60.0, 150.0)))
+        dw = float(rng.uniform(4e6, 10e6)) * (1.0 if w[-1] < 0.5 * (lo_w + hi_w) else -1.0)
+        go(w[-1] + dw, STEP_RATE)
+        hold(float(rng.uniform(60.0, 150.0)))
+        k += 1
+    return np.asarray(t), np.asarray(w)
+
+
+def span_reference_run(cs: VariantCase, case_profile: Any) -> Any:
+    """A healthy run of the case's unit (``SPAN_S`` s) spanning the case's operating range,
+    as a plant engineer picks a healthy reference: the day before at the same hours and the
+    case's ambient (its T0, P0, humidity trace over the case, stretched over the day, plus a
+    slow swing of ``SPAN_T0_K``), the unit's own grid (another day's frequency stream) and a
+    load program over the case's set points +/- ``SPAN_MARGIN_W``
+    (:func:`span_load_program`). Uses the case's profile (set points, ambient) only, never
+    its effect."""
+    from dataclasses import replace
+
+    from gt_twin.variant.params import Variant
+    from gt_twin.variant.plant import VariantPlant
+
+    p = case_profile
+    tail = p.t >= cs.reference_s
+    tc, w = p.t[tail] - cs.reference_s, p.ngen_set[tail]
+    rng = np.random.default_rng([cs.seed, 913])
+    ref_seed = int(rng.integers(2 ** 31))
+    plant = VariantPlant(Variant.draw(cs.variant_seed), "mixed", SPAN_S, ref_seed, (),
+                         rate_hz=cs.rate_hz)
+    q = plant.profile
+    tq = np.maximum(q.t, 0.0)
+    lo = max(float(w.min()) - SPAN_MARGIN_W, 50e6)
+    hi = min(float(w.max()) + SPAN_MARGIN_W, 135e6)
+    lt, lw = span_load_program(lo, hi, float(w[0]), SPAN_S, rng)
+    s = tq / SPAN_S * float(tc[-1])  # the case's ambient trace, stretched over the day
+    swing = SPAN_T0_K * np.sin(2.0 * math.pi * tq / SPAN_S + float(rng.uniform(0, 2 * math.pi)))
+    plant.profile = replace(q, start_hour=p.start_hour - 24.0, ngen_set=np.interp(tq, lt, lw),
+                            T0=np.interp(s, tc, p.T0[tail]) + swing,
+                            P0=np.interp(s, tc, p.P0[tail]),
+                            humidity=np.interp(s, tc, p.humidity[tail]))
+    return plant.run()
+
+
+def make_variant_case_bags(cs: VariantCase, out: Path) -> tuple[tuple[Path, ...], Path]:
+    """Simulate the unit over reference + case and write label-free bags: the references
+    (the head before the effect starts; with ``cs.reference == "span"`` also
+    :func:`span_reference_run`) and the case."""
     from gt_twin.bagio import write_plant_bag
     from gt_twin.variant.params import Variant
     from gt_twin.variant.plant import VariantPlant
 
     total = cs.reference_s + cs.duration_s
-    r = VariantPlant(Variant.draw(cs.variant_seed), cs.profile, total, cs.seed,
-                     _variant_effects(cs), rate_hz=cs.rate_hz).run()
+    plant = VariantPlant(Variant.draw(cs.variant_seed), cs.profile, total, cs.seed,
+                         _variant_effects(cs), rate_hz=cs.rate_hz)
+    r = plant.run()
     t_cut = int(r.inputs.stamps_ns[0] + round(cs.reference_s * 1e9))
     ri, ci = _split(r.inputs, t_cut)
     rm, cm = _split(r.measurements, t_cut)
+    parts = [("ref", (ri, rm))]
+    if cs.reference == "span":
+        sr = span_reference_run(cs, plant.profile)
+        parts.append(("span", (sr.inputs, sr.measurements)))
+    parts.append(("bag", (ci, cm)))
     paths = []
-    for tag, (i, m) in (("ref", (ri, rm)), ("bag", (ci, cm))):
+    for tag, (i, m) in parts:
         path = out / "bags" / f"{cs.name}_{tag}"
         if path.exists():
             shutil.rmtree(path)
         paths.append(write_plant_bag(path, i, m, namespace="unit1", overwrite=True))
-    return paths[0], paths[1]
+    return tuple(paths[:-1]), paths[-1]
 
 
 def variant_oracle(d: Any, cs: VariantCase) -> dict:
@@ -391,10 +478,10 @@ def run_variant_case(cs: VariantCase, out: Path, keep_bags: bool = False, worker
     t0 = time.perf_counter()
     _write_json(out / "truth" / f"{cs.name}.json",
                 {**asdict(cs), "expected": cs.expected, "params": {}, "options": {}})
-    ref, bag = make_variant_case_bags(cs, out)
+    refs, bag = make_variant_case_bags(cs, out)
     t_sim = time.perf_counter() - t0
     try:
-        d = diagnose_bag(bag, options=Options(workers=workers, mode=mode), references=(ref,))
+        d = diagnose_bag(bag, options=Options(workers=workers, mode=mode), references=refs)
     except Exception as exc:  # noqa: BLE001 - a failed case is scored as such
         d = None
         res = {"case": cs.case, "verdict": "error", "reason": f"{type(exc).__name__}: {exc}",
@@ -410,8 +497,8 @@ def run_variant_case(cs: VariantCase, out: Path, keep_bags: bool = False, worker
     orc = variant_oracle(d, cs) if d is not None else {"detectable": False}
     _write_json(out / "oracle" / f"{cs.name}.json", {"case": cs.case, **orc})
     if not keep_bags:
-        shutil.rmtree(ref, ignore_errors=True)
-        shutil.rmtree(bag, ignore_errors=True)
+        for p in (*refs, bag):
+            shutil.rmtree(p, ignore_errors=True)
     return {"case": cs.case, "verdict": res["verdict"], "expected": cs.expected,
             "detectable": bool(orc.get("detectable")), "wall_s": time.perf_counter() - t0}
 
@@ -440,23 +527,25 @@ def run_variant(out: str | Path, seed: int, start: int, cases: int, *,
                 duration_s: float = 600.0, rate_hz: float = 10.0, workers: int = 2,
                 keep_bags: bool = False, classes: tuple[str, ...] = VARIANT_CLASSES,
                 progress=None, mode: str = "grid", scheduler: str | None = None,
-                reference_s: float = REFERENCE_S) -> list[dict]:
+                reference_s: float = REFERENCE_S, reference: str = "span") -> list[dict]:
     """Variant-plant cases start .. start + cases - 1 (skipping finished ones) as tasks on
-    Dask (``scheduler`` address, or a LocalCluster of ``workers``)."""
+    Dask (``scheduler`` address, or a LocalCluster of ``workers``); references by
+    ``reference`` (REFERENCE_DESIGNS, default ``span``)."""
     out = Path(out)
     (out / "results").mkdir(parents=True, exist_ok=True)
     meta = out / "benchmark.json"
     classes = tuple(classes)
     info = {"seed": seed, "duration_s": duration_s, "rate_hz": rate_hz, "classes": classes,
             "mode": mode, "plant_mode": "grid", "plant": "variant",
-            "reference_s": reference_s}
+            "reference_s": reference_s, "reference": reference}
     if meta.exists():
         old = json.loads(meta.read_text())
+        old.setdefault("reference", "head")  # folders written before the span design
         if {k: old.get(k) for k in info} != {**info, "classes": list(classes)}:
             raise ValueError(f"{out} holds another benchmark ({old}): use another --out")
     else:
         _write_json(meta, info)
-    todo = [variant_case(seed, k, duration_s, rate_hz, classes, reference_s)
+    todo = [variant_case(seed, k, duration_s, rate_hz, classes, reference_s, reference)
             for k in range(start, start + cases)]
     todo = [c for c in todo if not (out / "results" / f"{c.name}.json").exists()]
     tasks = [(c, out, keep_bags, 1, mode) for c in todo]

@@ -10,13 +10,23 @@ whole bag and scored on the held-out split (:mod:`gt_twin.gap.scoring`).
 
 Sensor-level candidates (``measured`` hook only) post-process the baseline run (no
 re-simulation); input- and model-level ones re-simulate the training part per evaluation.
+
+**Time shapes** (:data:`SHAPES`): where the library's form of an effect lacks a time course
+seen in service, an extra parameterisation of the same effect is a candidate of its own
+(``Candidate.shape``, label ``name[shape]``; same physics, the library class's hooks, one
+more parameter for BIC). Compressor fouling and filter loading approach an asymptote
+rather than growing linearly (Kurz & Brun 2001, J. Eng. Gas Turbines Power 123:70, Fig. 7:
+fouling rates fall as deposits saturate; Tarabrin et al. 1998, J. Eng. Gas Turbines Power
+120:256: asymptotic fouling model; Meher-Homji & Bromley 2004, Proc. 33rd Turbomachinery
+Symp.: filter dP and fouling both rise towards a plateau between cleanings): ``sat``,
+level(t) = x0 + x_inf (1 - exp(-t / tau_s)), tau_s fitted (log scale).
 """
 
 from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -26,7 +36,44 @@ from gt_twin.gap.noise import PENALTY, NoiseModel
 from gt_twin.gap.twin import TwinRun, TwinSpec, apply_measured, at_measurements, run_twin
 from gt_twin.plant import effects as E
 
-LOG_PARAMS = {"ratio"}  # fitted in log space
+LOG_PARAMS = {"ratio", "tau_s"}  # fitted in log space
+TAU_BOUNDS_S = (30.0, 86400.0)  # s, the saturating shapes' time constant
+TAU_STARTS_S = (300.0, 3000.0)  # s, its start values (minutes to an hour)
+
+
+class SaturatingFouling(E.CompressorFouling):
+    """Compressor fouling dW(t) = dW0 + dW_inf (1 - exp(-t / tau_s)) (the library class's
+    flow / efficiency law, a saturating time course)."""
+
+    def loss(self, t_s: float) -> float:
+        v = self.values
+        return v["dW0"] + v["dW_inf"] * -math.expm1(-max(t_s, 0.0) / v["tau_s"])
+
+
+class SaturatingFilter(E.InletFilterDp):
+    """Inlet filter loss dP(t) = dP0 + dP_inf (1 - exp(-t / tau_s)) (Pa at design flow;
+    the library class's flow law)."""
+
+    def reset(self) -> None:
+        self._at = E.InletFilterDp(E.EFFECTS["inlet_filter_dp"], {"dP": 0.0})
+
+    def model_changes(self, t_s, state=None):
+        v = self.values
+        self._at.values["dP"] = v["dP0"] + v["dP_inf"] * -math.expm1(-max(t_s, 0.0)
+                                                                    / v["tau_s"])
+        return self._at.model_changes(t_s, state)
+
+
+# (effect, shape): parameters, bounds, class, start values of (x0, x_inf) per magnitude m
+SHAPES: dict[tuple[str, str], tuple[tuple[str, ...], tuple[tuple[float, float], ...],
+                                    type[E.Effect]]] = {
+    ("compressor_fouling", "sat"): (("dW0", "dW_inf", "tau_s"),
+                                    ((0.0, 0.08), (0.0, 0.08), TAU_BOUNDS_S),
+                                    SaturatingFouling),
+    ("inlet_filter_dp", "sat"): (("dP0", "dP_inf", "tau_s"),
+                                 ((0.0, 3000.0), (0.0, 3000.0), TAU_BOUNDS_S),
+                                 SaturatingFilter),
+}
 MAX_NFEV_MODEL = 8
 MAX_NFEV_SENSOR = 40
 
@@ -37,16 +84,20 @@ class Candidate:
 
     name: str
     options: tuple[tuple[str, str], ...] = ()
+    shape: str = ""  # "" the library's form; else a key of SHAPES (name, shape)
 
     @property
     def spec(self) -> E.EffectSpec:
-        return E.EFFECTS[self.name]
+        s = E.EFFECTS[self.name]
+        if not self.shape:
+            return s
+        params, bounds, _ = SHAPES[(self.name, self.shape)]
+        return replace(s, params=params, bounds=bounds)
 
     @property
     def label(self) -> str:
-        if not self.options:
-            return self.name
-        return f"{self.name}[{','.join(v for _, v in self.options)}]"
+        tags = [v for _, v in self.options] + ([self.shape] if self.shape else [])
+        return f"{self.name}[{','.join(tags)}]" if tags else self.name
 
     @property
     def sensor_only(self) -> bool:
@@ -58,6 +109,8 @@ class Candidate:
         return len(self.spec.params) + (1 if self.options else 0)
 
     def effect(self, values: dict[str, float]) -> E.Effect:
+        if self.shape:
+            return SHAPES[(self.name, self.shape)][2](self.spec, values, dict(self.options))
         return E.build_effect(self.name, values, **dict(self.options))
 
     def null_values(self) -> dict[str, float]:
@@ -75,6 +128,9 @@ class Candidate:
         if s.signed:
             mags += [-m for m in mags]
         out = []
+        if self.shape:  # the asymptote at the range's ends, tau at its starts
+            p0, pinf, ptau = self.spec.params
+            return [{p0: 0.0, pinf: m, ptau: tau} for m in mags for tau in TAU_STARTS_S]
         for m in mags:
             if self.name == "sensor_bias":
                 out.append({"bias": m, "drift": 0.0})
@@ -86,8 +142,9 @@ class Candidate:
         return out
 
 
-def library_candidates() -> list[Candidate]:
-    """Every library effect; effects with options expand into one candidate per choice."""
+def library_candidates(shapes: bool = True) -> list[Candidate]:
+    """Every library effect; effects with options expand into one candidate per choice;
+    with ``shapes`` also the extra time shapes of :data:`SHAPES`."""
     out = []
     for name, s in E.EFFECTS.items():
         if s.options:
@@ -95,6 +152,8 @@ def library_candidates() -> list[Candidate]:
             out += [Candidate(name, ((opt, c),)) for c in choices]
         else:
             out.append(Candidate(name))
+        if shapes:
+            out += [Candidate(name, shape=sh) for (n, sh) in SHAPES if n == name]
     return out
 
 

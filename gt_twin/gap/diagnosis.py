@@ -77,6 +77,7 @@ class Options:
     upsample_to_hz: float = 10.0  # ... onto a grid of about this rate
     seed: int = 0
     candidates: tuple[str, ...] | None = None  # effect names; None = the whole library
+    shapes: bool = True  # also the extra time shapes (candidates.SHAPES) of those effects
     calibration_runs: int = 0  # global-search runs of the reference calibration (0: polish)
     discrepancy_draws: int = 8  # realisations of the discrepancy's error in the noise model
 
@@ -361,7 +362,7 @@ def diagnose(bag: BagData, engine: Engine | None = None,
     light = replace(noise, null=[])
     ctx = FitContext(bag=bag, spec=spec, noise=light, base=base, train=train, test=test,
                      stop_u=stop_u, offset=offset)
-    cands = library_candidates()
+    cands = library_candidates(opt.shapes)
     if opt.candidates is not None:
         cands = [c for c in cands if c.name in opt.candidates]
     calib = [c for c in cands if c.name in CALIBRATED]
