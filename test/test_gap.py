@@ -115,3 +115,36 @@ def test_json_contract_keys(diagnose):
     assert out["how_far"] == {} and d.identified is None  # verdict none: nothing identified
     assert np.isfinite(out["info"]["wall_s"])
     assert out["info"]["bag_warning"] == "" and out["info"]["bag_read"]["truncated"] is False
+
+
+def test_saturating_shapes_are_extra_candidates_of_the_same_effects():
+    import math
+
+    from gt_twin.gap.candidates import SHAPES, library_candidates
+    from gt_twin.plant import effects as E
+
+    base = library_candidates(shapes=False)
+    full = library_candidates()
+    extra = [c for c in full if c.shape]
+    assert len(full) == len(base) + len(SHAPES)
+    assert {c.label for c in extra} == {"compressor_fouling[sat]", "inlet_filter_dp[sat]"}
+    for c in extra:
+        assert c.n_params == 3  # level, asymptote, time constant: BIC counts them all
+        assert c.spec.hooks == E.EFFECTS[c.name].hooks
+        assert len(c.starts()) == 4
+    foul = next(c for c in extra if c.name == "compressor_fouling")
+    e = foul.effect({"dW0": 0.01, "dW_inf": 0.02, "tau_s": 100.0})
+    # at t = tau the level is 0.01 + 0.02 (1 - 1/e) = 0.0226424; the library's law there
+    lib = E.build_effect("compressor_fouling", {"dW0": 0.0226424, "dW_rate": 0.0})
+    assert e.loss(100.0) == pytest.approx(0.0226424, rel=1e-6)
+    assert e.model_changes(100.0)["p"] == pytest.approx(lib.model_changes(0.0)["p"], rel=1e-6)
+    assert e.loss(-5.0) == pytest.approx(0.01)  # before the origin: the start level
+    filt = next(c for c in extra if c.name == "inlet_filter_dp")
+    f = filt.effect({"dP0": 200.0, "dP_inf": 800.0, "tau_s": 60.0})
+    st = {"W2": 380.0, "W2_des": 397.7, "P1": 101000.0, "sigma0": 0.99}
+    got = f.model_changes(1e6, st)["p"]
+    want = E.build_effect("inlet_filter_dp", {"dP": 1000.0}).model_changes(0.0, st)["p"]
+    assert got == pytest.approx(want, rel=1e-9)
+    assert f.model_changes(60.0, st)["p"] == pytest.approx(E.build_effect(
+        "inlet_filter_dp", {"dP": 200.0 + 800.0 * (1 - math.exp(-1))}).model_changes(
+        0.0, st)["p"], rel=1e-9)

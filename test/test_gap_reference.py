@@ -157,3 +157,92 @@ def test_without_reference_says_it_cannot_separate(variant_case) -> None:
     assert res["reference"] is None
     assert "cannot separate model-form error" in res["reason"]
     assert "cannot separate model-form error" in res["reference_note"]
+
+
+# ---------------------------------------------------------------------- benchmark references
+def test_span_load_program_spans_the_range_with_mixed_moves() -> None:
+    from gt_twin.gap.benchmark import span_load_program
+
+    lo, hi = 80e6, 104e6
+    t, w = span_load_program(lo, hi, 95e6, 1200.0, np.random.default_rng(5))
+    assert t[-1] >= 1200.0 and np.all(np.diff(t) >= 0)
+    assert w.min() == pytest.approx(lo) and w.max() == pytest.approx(hi)
+    rate = np.abs(np.diff(w)) / np.maximum(np.diff(t), 1e-9)
+    moving = rate > 0
+    # ramps 5-15 MW/min or 1 MW/s steps of 4-10 MW (the mixed profile's moves)
+    ramp = (rate >= 5e6 / 60 - 1) & (rate <= 15e6 / 60 + 1)
+    step = np.isclose(rate, 1e6) & (np.abs(np.diff(w)) <= 10e6 + 1)
+    assert np.all(ramp[moving] | step[moving])
+
+
+@pytest.fixture(scope="module")
+def span_case(tmp_path_factory: pytest.TempPathFactory) -> dict:
+    """Benchmark case 3 of seed 12 (compressor fouling, mixed profile) with both reference
+    designs' bags written."""
+    from gt_twin.gap import benchmark as B
+
+    d = tmp_path_factory.mktemp("span")
+    cs = B.variant_case(12, 3, 300.0, 10.0, B.VARIANT_CLASSES, 900.0, "span")
+    refs, bag = B.make_variant_case_bags(cs, d)
+    return {"cs": cs, "refs": refs, "bag": bag, "dir": d}
+
+
+def test_span_references_cover_the_case(span_case) -> None:
+    from gt_twin.gap.data import load_bag
+    from gt_twin.model.engine import Engine
+
+    eng = Engine()
+    assert len(span_case["refs"]) == 2  # the head of the day and the spanning day
+    bags = [load_bag(p, eng, "unit1", mode="grid") for p in (*span_case["refs"],
+                                                             span_case["bag"])]
+    ops = [DM.operating_point(b, b.ty) for b in bags]
+    case, refs = ops[-1], ops[:-1]
+    lo = min(o["L"].min() for o in refs)
+    hi = max(o["L"].max() for o in refs)
+    # the spanning day reaches the case's load range +/- 5 MW (within the control's 1 MW)
+    assert lo <= case["L"].min() - 4e6 / DM.LOAD_REF_W
+    assert hi >= case["L"].max() + 4e6 / DM.LOAD_REF_W
+    t_lo = min(o["T0"].min() for o in refs)
+    t_hi = max(o["T0"].max() for o in refs)
+    assert t_lo <= case["T0"].min() + 0.1 and t_hi >= case["T0"].max() - 0.1
+
+
+def test_span_reference_does_not_depend_on_the_effect(span_case) -> None:
+    from dataclasses import replace
+
+    from gt_twin.gap import benchmark as B
+    from gt_twin.variant.params import Variant
+    from gt_twin.variant.plant import VariantPlant
+
+    cs = span_case["cs"]
+    runs = []
+    for c in (cs, replace(cs, effect="none", magnitude=None)):
+        total = c.reference_s + c.duration_s
+        prof = VariantPlant(Variant.draw(c.variant_seed), c.profile, total, c.seed,
+                            B._variant_effects(c), rate_hz=c.rate_hz).profile
+        runs.append(B.span_reference_run(c, prof))
+    assert np.array_equal(runs[0].measurements.values, runs[1].measurements.values)
+    assert np.array_equal(runs[0].inputs.values, runs[1].inputs.values)
+
+
+def test_head_design_keeps_one_reference(tmp_path) -> None:
+    from gt_twin.gap import benchmark as B
+
+    cs = B.variant_case(12, 1, 120.0, 2.0, B.VARIANT_CLASSES, 300.0, "head")
+    refs, bag = B.make_variant_case_bags(cs, tmp_path)
+    assert len(refs) == 1 and refs[0].name.endswith("_ref") and bag.name.endswith("_bag")
+    with pytest.raises(ValueError, match="reference design"):
+        B.variant_case(12, 1, 120.0, 2.0, B.VARIANT_CLASSES, 300.0, "tail")
+
+
+def test_fitted_level_of_both_time_shapes() -> None:
+    from gt_twin.gap.benchmark import fitted_level
+
+    # linear: 0.01 + 0.03 /h over 600 s = 0.015; saturating: 0.002 + 0.02 (1 - e^-2)
+    assert fitted_level("compressor_fouling", {"dW0": 0.01, "dW_rate": 0.03}, 600.0) == \
+        pytest.approx(0.015)
+    assert fitted_level("compressor_fouling", {"dW0": 0.002, "dW_inf": 0.02, "tau_s": 300.0},
+                        600.0) == pytest.approx(0.002 + 0.02 * 0.8646647)
+    assert fitted_level("sensor_bias", {"bias": 0.01, "drift": -0.02}, 1800.0) == \
+        pytest.approx(0.0)
+    assert fitted_level("heat_soakage", {"tau": 30.0, "frac": 0.3}, 600.0) is None

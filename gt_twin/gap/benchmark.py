@@ -603,6 +603,46 @@ def _magnitude_rows(truth: dict, res: dict) -> list[dict]:
     return rows
 
 
+def fitted_level(effect: str, params: dict[str, float], t_s: float) -> float | None:
+    """The level a fitted library effect (either time shape) reaches at ``t_s`` s after the
+    bag's start, in the variant effect's unit: fouling flow loss, filter / back-pressure Pa,
+    erosion capacity, sensor factor - 1, LHV factor - 1, IGV offset rad, lag s."""
+    p, h = params, t_s / 3600.0
+    sat = -math.expm1(-t_s / p["tau_s"]) if "tau_s" in p else 0.0
+    if effect == "compressor_fouling":
+        return p["dW0"] + (p["dW_inf"] * sat if "dW_inf" in p else p["dW_rate"] * h)
+    if effect == "inlet_filter_dp":
+        return p["dP0"] + p["dP_inf"] * sat if "dP0" in p else p["dP"]
+    if effect == "sensor_bias":
+        return p["bias"] + p["drift"] * h
+    if effect == "fuel_lhv_drift":
+        return p["dLHV"] + p["dLHV_rate"] * h
+    key = {"turbine_erosion": "dW", "exhaust_back_pressure": "dP", "igv_offset": "offset",
+           "tc_lag": "tau"}.get(effect)
+    return p.get(key) if key else None
+
+
+def _variant_magnitude_rows(truth: dict, res: dict) -> list[dict]:
+    """Fitted vs true level of a variant case's effect at the end of the case bag (the
+    variant's effect law, :func:`gt_twin.variant.effects.make_effect`, against
+    :func:`fitted_level`)."""
+    from gt_twin.variant.effects import make_effect
+
+    hf = res.get("how_far") or {}
+    if truth["effect"] == "none" or not hf.get("params"):
+        return []
+    total = truth["reference_s"] + truth["duration_s"]
+    eff = make_effect(truth["effect"], truth["magnitude"], truth["reference_s"], total,
+                      seed=truth["seed"])
+    true = float(eff.level(np.array([total]))[0])
+    fit = fitted_level(hf["effect"], hf["params"], truth["duration_s"])
+    if fit is None:
+        return []
+    return [{"case": truth["case"], "effect": truth["effect"], "param": "level_at_end",
+             "label": hf.get("label"), "true": true, "fitted": fit,
+             "rel_error": (fit - true) / abs(true) if true else None}]
+
+
 def score(folder: str | Path | Sequence[str | Path]) -> dict[str, Any]:
     """Join results with the truth: confusion, accuracies, false alarms, shrinkage, magnitude.
 
@@ -643,7 +683,8 @@ def score(folder: str | Path | Sequence[str | Path]) -> dict[str, Any]:
         walls.append(r.get("wall_s", math.nan) + r.get("sim_s", 0.0))
         if ok and exp in E.EFFECTS and r.get("how_far"):
             shrink.append(r["how_far"]["shrinkage"])
-            mags += _magnitude_rows(t, r)
+            mags += (_variant_magnitude_rows(t, r) if "variant_seed" in t
+                     else _magnitude_rows(t, r))
     correct_a = np.array(correct)
     det_a = np.array(detectable)
     none_ids = [k for k, i in enumerate(ids) if truth[i]["effect"] == "none"]
