@@ -123,10 +123,10 @@ def test_saturating_shapes_are_extra_candidates_of_the_same_effects():
     from gt_twin.gap.candidates import SHAPES, library_candidates
     from gt_twin.plant import effects as E
 
-    base = library_candidates(shapes=False)
+    base = library_candidates(shapes=())
     full = library_candidates()
     extra = [c for c in full if c.shape]
-    assert len(full) == len(base) + len(SHAPES)
+    assert len(full) == len(base) + 2 and len(SHAPES) == 3
     assert {c.label for c in extra} == {"compressor_fouling[sat]", "inlet_filter_dp[sat]"}
     for c in extra:
         assert c.n_params == 3  # level, asymptote, time constant: BIC counts them all
@@ -148,3 +148,19 @@ def test_saturating_shapes_are_extra_candidates_of_the_same_effects():
     assert f.model_changes(60.0, st)["p"] == pytest.approx(E.build_effect(
         "inlet_filter_dp", {"dP": 200.0 + 800.0 * (1 - math.exp(-1))}).model_changes(
         0.0, st)["p"], rel=1e-9)
+
+
+def test_bias_step_shape_has_a_fitted_onset():
+    from gt_twin.gap.candidates import library_candidates
+
+    steps = [c for c in library_candidates(shapes=("step",)) if c.shape]
+    assert [c.label for c in steps] == [f"sensor_bias[{ch},step]"
+                                        for ch in ("T3", "P3", "T7", "P7")]
+    c = steps[2]
+    assert c.n_params == 3  # bias, onset, channel
+    assert {s["t_on_s"] for s in c.starts(200.0)} == {50.0, 100.0, 150.0}
+    e = c.effect({"bias": 0.01, "t_on_s": 100.0})
+    y = {"T3": 600.0, "P3": 1.2e6, "T7": 800.0, "P7": 1.03e5}
+    assert e.measured(99.0, y, 0.1)["T7"] == 800.0
+    assert e.measured(101.0, y, 0.1)["T7"] == pytest.approx(804.0)  # half-way up the rise
+    assert e.measured(105.0, y, 0.1) == pytest.approx({**y, "T7": 808.0})

@@ -19,13 +19,20 @@ rather than growing linearly (Kurz & Brun 2001, J. Eng. Gas Turbines Power 123:7
 fouling rates fall as deposits saturate; Tarabrin et al. 1998, J. Eng. Gas Turbines Power
 120:256: asymptotic fouling model; Meher-Homji & Bromley 2004, Proc. 33rd Turbomachinery
 Symp.: filter dP and fouling both rise towards a plateau between cleanings): ``sat``,
-level(t) = x0 + x_inf (1 - exp(-t / tau_s)), tau_s fitted (log scale).
+level(t) = x0 + x_inf (1 - exp(-t / tau_s)), tau_s fitted (log scale). A sensor bias that
+steps in mid-bag (a transmitter re-ranged, a thermocouple junction opening: ASTM E230 /
+IEC 60770 faults) is ``step``: reading x (1 + bias r(t - t_on_s)), r a linear rise over
+``STEP_RISE_S`` (so that the onset has a gradient), the onset fitted; started at quarter
+points of the training span. ``sat`` is on by default, ``step`` on request
+(``library_candidates(shapes=("sat", "step"))``): the benchmarks' effects start at the
+bag's start, so it is not measured there.
 """
 
 from __future__ import annotations
 
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -64,7 +71,21 @@ class SaturatingFilter(E.InletFilterDp):
         return self._at.model_changes(t_s, state)
 
 
-# (effect, shape): parameters, bounds, class, start values of (x0, x_inf) per magnitude m
+STEP_RISE_S = 2.0  # s, rise of the fitted bias step
+ONSET_BOUNDS_S = (0.0, 7200.0)  # s after the bag's start
+
+
+class SteppedBias(E.SensorBias):
+    """A bias on one channel from ``t_on_s`` (s) on: reading x (1 + bias r), r rising
+    linearly from 0 to 1 over ``STEP_RISE_S``."""
+
+    def measured(self, t_s, y_si, dt):
+        ch = self.options["channel"]
+        r = min(max((t_s - self.values["t_on_s"]) / STEP_RISE_S, 0.0), 1.0)
+        return {**y_si, ch: y_si[ch] * (1.0 + self.values["bias"] * r)}
+
+
+# (effect, shape): parameters, bounds, class
 SHAPES: dict[tuple[str, str], tuple[tuple[str, ...], tuple[tuple[float, float], ...],
                                     type[E.Effect]]] = {
     ("compressor_fouling", "sat"): (("dW0", "dW_inf", "tau_s"),
@@ -73,7 +94,10 @@ SHAPES: dict[tuple[str, str], tuple[tuple[str, ...], tuple[tuple[float, float], 
     ("inlet_filter_dp", "sat"): (("dP0", "dP_inf", "tau_s"),
                                  ((0.0, 3000.0), (0.0, 3000.0), TAU_BOUNDS_S),
                                  SaturatingFilter),
+    ("sensor_bias", "step"): (("bias", "t_on_s"), ((-0.05, 0.05), ONSET_BOUNDS_S),
+                              SteppedBias),
 }
+DEFAULT_SHAPES = ("sat",)
 MAX_NFEV_MODEL = 8
 MAX_NFEV_SENSOR = 40
 
@@ -121,13 +145,16 @@ class Candidate:
             out[p] = min(max(v, lo), hi)
         return out
 
-    def starts(self) -> list[dict[str, float]]:
-        """Start values: the ends of the blind magnitude range (both signs when signed)."""
+    def starts(self, span_s: float = 0.0) -> list[dict[str, float]]:
+        """Start values: the ends of the blind magnitude range (both signs when signed);
+        a step's onset at the quarter points of ``span_s`` (s, the training span)."""
         s = self.spec
         mags = list(s.magnitude_range)
         if s.signed:
             mags += [-m for m in mags]
         out = []
+        if self.shape == "step":
+            return [{"bias": m, "t_on_s": q * span_s} for m in mags for q in (0.25, 0.5, 0.75)]
         if self.shape:  # the asymptote at the range's ends, tau at its starts
             p0, pinf, ptau = self.spec.params
             return [{p0: 0.0, pinf: m, ptau: tau} for m in mags for tau in TAU_STARTS_S]
@@ -142,18 +169,18 @@ class Candidate:
         return out
 
 
-def library_candidates(shapes: bool = True) -> list[Candidate]:
+def library_candidates(shapes: Sequence[str] = DEFAULT_SHAPES) -> list[Candidate]:
     """Every library effect; effects with options expand into one candidate per choice;
-    with ``shapes`` also the extra time shapes of :data:`SHAPES`."""
+    also the extra time ``shapes`` of :data:`SHAPES` (default ``sat``; () none)."""
     out = []
     for name, s in E.EFFECTS.items():
+        opts: list[tuple[tuple[str, str], ...]] = [()]
         if s.options:
             (opt, choices), = s.options
-            out += [Candidate(name, ((opt, c),)) for c in choices]
-        else:
-            out.append(Candidate(name))
-        if shapes:
-            out += [Candidate(name, shape=sh) for (n, sh) in SHAPES if n == name]
+            opts = [((opt, c),) for c in choices]
+        out += [Candidate(name, o) for o in opts]
+        out += [Candidate(name, o, sh) for (n, sh) in SHAPES if n == name and sh in shapes
+                for o in opts]
     return out
 
 
@@ -257,7 +284,8 @@ def fit_candidate(ctx: FitContext, cand: Candidate) -> FitResult:
             cache[key] = _cost_vector(ctx, cand, _from_z(cand, z))
         return cache[key]
 
-    starts = [_to_z(cand, v) for v in cand.starts()]
+    span = float(ctx.bag.ty[ctx.train][-1] - ctx.bag.ty[0]) if ctx.train.any() else 0.0
+    starts = [_to_z(cand, v) for v in cand.starts(span)]
     best_z, best_c = None, math.inf
     for z0 in starts:
         c = float(np.sum(fun(z0) ** 2))

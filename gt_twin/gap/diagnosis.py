@@ -33,6 +33,7 @@ from gt_twin.errors import InputError
 from gt_twin.gap import discrepancy as DM
 from gt_twin.gap import where as W
 from gt_twin.gap.candidates import (
+    DEFAULT_SHAPES,
     Candidate,
     FitContext,
     FitResult,
@@ -77,7 +78,8 @@ class Options:
     upsample_to_hz: float = 10.0  # ... onto a grid of about this rate
     seed: int = 0
     candidates: tuple[str, ...] | None = None  # effect names; None = the whole library
-    shapes: bool = True  # also the extra time shapes (candidates.SHAPES) of those effects
+    # extra time shapes (candidates.SHAPES) of those effects: saturating fouling / filter
+    shapes: tuple[str, ...] = DEFAULT_SHAPES
     calibration_runs: int = 0  # global-search runs of the reference calibration (0: polish)
     discrepancy_draws: int = 8  # realisations of the discrepancy's error in the noise model
 
