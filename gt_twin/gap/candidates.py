@@ -15,10 +15,10 @@ re-simulation); input- and model-level ones re-simulate the training part per ev
 seen in service, an extra parameterisation of the same effect is a candidate of its own
 (``Candidate.shape``, label ``name[shape]``; same physics, the library class's hooks, one
 more parameter for BIC). Compressor fouling and filter loading approach an asymptote
-rather than growing linearly (Kurz & Brun 2001, J. Eng. Gas Turbines Power 123:70, Fig. 7:
-fouling rates fall as deposits saturate; Tarabrin et al. 1998, J. Eng. Gas Turbines Power
-120:256: asymptotic fouling model; Meher-Homji & Bromley 2004, Proc. 33rd Turbomachinery
-Symp.: filter dP and fouling both rise towards a plateau between cleanings): ``sat``,
+rather than growing linearly (Kurz & Brun 2001, J. Eng. Gas Turbines Power 123:70:
+fouling rates fall as deposits build up; Tarabrin et al. 1998, J. Eng. Gas Turbines Power
+120:256: asymptotic fouling model; Meher-Homji, Chaker & Bromley 2004, "Gas turbine axial compressor
+fouling and washing", Proc. 33rd Turbomachinery Symp.: fouling levels off between washes): ``sat``,
 level(t) = x0 + x_inf (1 - exp(-t / tau_s)), tau_s fitted (log scale). A sensor bias that
 steps in mid-bag (a transmitter re-ranged, a thermocouple junction opening: ASTM E230 /
 IEC 60770 faults) is ``step``: reading x (1 + bias r(t - t_on_s)), r a linear rise over
