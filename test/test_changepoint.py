@@ -112,3 +112,89 @@ def test_stable_stretches_are_the_longest_segments():
     edges = [0] + [t for t, _ in STEPS] + [N]
     lengths = sorted(np.diff(edges))[::-1]
     assert [b - a for a, b in st] == pytest.approx(lengths[:2], abs=100)
+
+
+# ---------------------------------------------------------------------- changes of slope
+H = 8760  # hours per year
+KINKS = ((H, -1.5), (2 * H, +1.0))  # row, change of the drift in % per year
+
+
+def drift_series(seed: int, kinks=KINKS, n: int = 3 * H) -> np.ndarray:
+    """A power gap in %: AR(1) noise (rho 0.9, sd 0.4 %) and a drift that starts at 0,
+    turns to -1.5 %/year after one year and to -0.5 %/year after two (continuous kinks)."""
+    rng = np.random.default_rng(seed)
+    x = ar1(n, 0.9, 0.4, rng)
+    t = np.arange(n)
+    for k, ds in kinks:
+        x += ds / H * np.clip(t - k, 0, None)
+    return x
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_trend_pelt_equals_optimal_partitioning(seed):
+    rng = np.random.default_rng(seed)
+    t = np.arange(300)
+    x = rng.standard_normal((300, 2))
+    x[:, 0] += 0.05 * np.clip(t - 120, 0, None)
+    x[200:, 1] -= 1.5
+    cost = CP._Cost(x, trend=True)
+    for beta in (8.0, 20.0):
+        F = np.full(301, np.inf)
+        F[0] = -beta
+        last = np.zeros(301, dtype=int)
+        for e in range(20, 301):
+            for s in [0] + list(range(20, e - 20 + 1)):
+                v = F[s] + cost(s, e)[0] + beta
+                if v < F[e]:
+                    F[e], last[e] = v, s
+        out, e = [], 300
+        while e > 0:
+            e = int(last[e])
+            if e > 0:
+                out.append(e)
+        assert CP.pelt(x, beta, 20, trend=True) == sorted(out)
+
+
+# Measured over seeds 0-39 (this series, minimum segment 720 rows): both kinks found as
+# "slope" in 40 of 40 and no other change; timing error -1755..+1900 rows at the -1.5 %/yr
+# kink, -2365..+2537 at the +1 %/yr one; 79 of 80 90 % intervals hold the true row; the
+# slope change within 4.05 of its standard error (90 % within 1.9). A single kink with one
+# year each side: 0.5 %/yr found 20 of 40, 1 %/yr 39 of 40, 2 %/yr 40 of 40.
+# Tolerances: 2400 / 3000 rows (margins ~500 rows), >= 80 % of the intervals, 5 se.
+def test_slope_changes_found_at_their_times():
+    covered = total = 0
+    for seed in range(20):
+        seg = CP.segment_trend(drift_series(seed)[:, None], 720)
+        assert [c.kind for c in seg.changes] == ["slope", "slope"], \
+            [(c.index, c.kind) for c in seg.changes]
+        for c, (t, ds), tol in zip(seg.changes, KINKS, (2400, 3000), strict=True):
+            assert abs(c.index - t) <= tol, (seed, c.index, t)
+            assert abs(c.slope_change[0] * H - ds) <= 5 * c.slope_se[0] * H
+            covered += c.interval[0] <= t <= c.interval[1]
+            total += 1
+    assert covered / total >= 0.8
+
+
+# Measured over seeds 0-39 of the step series (test_steps_found_at_their_times's): 152
+# changes, all "step", none "slope"; the 0.8 mbar rise is missed in 8 seeds (the larger
+# penalty) and then leaves a ramp that reads as a slope change without the kink-vs-step
+# rule. Pure AR(1) noise: no change in 40 of 40.
+def test_no_slope_change_on_a_pure_step_series():
+    kinds = [c.kind for s in range(20) for c in CP.segment_trend(series(s)[:, None], 720).changes]
+    assert kinds.count("slope") == 0
+    assert kinds.count("step") >= 3 * 20
+    assert sum(len(CP.segment_trend(series(s, ())[:, None], 720).changes) for s in range(10)) == 0
+
+
+def test_a_kink_is_not_called_a_step_nor_a_step_a_kink():
+    """The classification on its own: one noiseless-ish kink and one step."""
+    rng = np.random.default_rng(5)
+    t = np.arange(4000)
+    kink = 0.002 * np.clip(t - 2000, 0, None) + 0.05 * rng.standard_normal(t.size)
+    step = 2.0 * (t >= 2000) + 0.05 * rng.standard_normal(t.size)
+    ck = CP.segment_trend(kink[:, None], 240).changes
+    cs = CP.segment_trend(step[:, None], 240).changes
+    assert [c.kind for c in ck] == ["slope"] and abs(ck[0].index - 2000) <= 240
+    assert [c.kind for c in cs] == ["step"] and abs(cs[0].index - 2000) <= 24
+    assert ck[0].slope_change[0] == pytest.approx(0.002, rel=0.1)
+    assert cs[0].jump[0] == pytest.approx(2.0, abs=0.1)

@@ -1,4 +1,4 @@
-"""Multiple change points in the mean of a (multi-channel) series: PELT, BIC penalty.
+"""Multiple change points of a (multi-channel) series, steps and slopes: PELT, BIC penalty.
 
 Method: the Pruned Exact Linear Time search of Killick, Fearnhead & Eckley (2012, "Optimal
 detection of changepoints with a linear computational cost", J. Am. Stat. Assoc.
@@ -23,6 +23,20 @@ Per change: the size per channel (mean after - mean before over the adjacent seg
 its standard error s_c sqrt(1/n_a + 1/n_b), and the location's uncertainty from the
 likelihood profile of one change between the neighbouring change points (weights
 exp(-Delta C / 2), the central ``LEVEL`` interval).
+
+Changes of slope (:func:`segment_trend`): the same PELT on the discontinuous
+piecewise-linear cost, C = sum_c sum_t (x_ct - a_c - b_c t)^2 / s_c^2 (a least-squares
+line per segment and channel; segment-additive, so PELT stays exact and the K = 0 pruning
+holds), penalty PEN_MULT (2 d + 1) log n (a new level and a new slope per channel plus the
+location). The model nests steps and kinks; each change is then classified: ``"slope"``
+when the slope change alone pays its BIC price (sum over channels of z^2 > d log n, z =
+slope change / its standard error s_c sqrt(1/Stt_b + 1/Stt_a)) and a continuous kink
+fits the two adjacent segments better than a step, else ``"step"`` (a step whose
+neighbour was missed leaves a ramp on one side: without the second rule it reads as a
+slope change). A
+continuous kink (Fearnhead, Maidstone & Letchford 2019, "Detecting changes in slope with
+an L0 penalty", J. Comput. Graph. Stat. 28:265-275, CPOP) would cost d log n less per change
+but is not segment-additive (it needs functional pruning over the value at the kink).
 """
 
 from __future__ import annotations
@@ -38,6 +52,8 @@ from gt_twin.gap.stats import robust_std
 PEN_MULT = 1.0  # x (d + 1) log n
 LEVEL = 0.9  # central probability of the location interval
 BLOCK_MULT = 4  # block of the long-run variance = BLOCK_MULT x the minimum segment
+TREND_BIN = 24  # rows per mean the slope search runs on
+TREND_BLOCK = 192  # rows, default block of the long-run variance for the slope search
 
 
 def _rvar(d: np.ndarray) -> float:
@@ -86,28 +102,45 @@ def penalty(n: int, d: int, mult: float = PEN_MULT) -> float:
     return mult * (d + 1) * math.log(max(n, 2))
 
 
-class _Cost:
-    """Segment costs from cumulative sums (scaled columns, NaN rows contribute zero)."""
+def penalty_trend(n: int, d: int, mult: float = PEN_MULT) -> float:
+    """BIC-type penalty per change of the piecewise-linear model: mult (2 d + 1) log n (a new
+    level and a new slope per channel, plus the location)."""
+    return mult * (2 * d + 1) * math.log(max(n, 2))
 
-    def __init__(self, Z: np.ndarray):
+
+class _Cost:
+    """Segment costs from cumulative sums (scaled columns, NaN rows contribute zero).
+
+    ``trend`` False: residual sum of squares about the segment mean; True: about the
+    segment's least-squares line (time in units of the series length, so the sums stay
+    O(n)). ``P`` stacks the cumulative sums of 1, x, x^2 (and t, t^2, t x) per channel."""
+
+    def __init__(self, Z: np.ndarray, trend: bool = False):
         ok = np.isfinite(Z)
         Z0 = np.where(ok, Z, 0.0)
-        self.S1 = np.vstack([np.zeros(Z.shape[1]), np.cumsum(Z0, axis=0)])
-        self.S2 = np.vstack([np.zeros(Z.shape[1]), np.cumsum(Z0 * Z0, axis=0)])
-        self.N = np.vstack([np.zeros(Z.shape[1]), np.cumsum(ok, axis=0)]).astype(float)
+        n, d = Z.shape
+        t = np.broadcast_to((np.arange(n, dtype=float) / max(n, 1))[:, None], (n, d)) * ok
+        terms = [ok.astype(float), Z0, Z0 * Z0] + ([t, t * t, t * Z0] if trend else [])
+        self.trend = trend
+        self.P = np.stack([np.vstack([np.zeros(d), np.cumsum(a, axis=0)]) for a in terms])
 
     def __call__(self, s: np.ndarray | int, t: np.ndarray | int) -> np.ndarray:
         """Cost of the segments [s, t) (arrays broadcast)."""
         s, t = np.atleast_1d(s), np.atleast_1d(t)
-        n = np.maximum(self.N[t] - self.N[s], 1.0)
-        s1 = self.S1[t] - self.S1[s]
-        return np.sum(self.S2[t] - self.S2[s] - s1 * s1 / n, axis=-1)
+        D = self.P[:, t] - self.P[:, s]
+        n = np.maximum(D[0], 1.0)
+        c = D[2] - D[1] * D[1] / n
+        if self.trend:
+            ctt = D[4] - D[3] * D[3] / n
+            ctx = D[5] - D[3] * D[1] / n
+            c = c - np.where(ctt > 1e-300, ctx * ctx / np.maximum(ctt, 1e-300), 0.0)
+        return np.sum(c, axis=-1)
 
 
 @njit(cache=True)
-def _pelt(S1, S2, N, beta, min_size):  # pragma: no cover - jitted
-    n = S1.shape[0] - 1
-    d = S1.shape[1]
+def _pelt(P, beta, min_size, trend):  # pragma: no cover - jitted
+    n = P.shape[1] - 1
+    d = P.shape[2]
     F = np.full(n + 1, np.inf)
     F[0] = -beta
     last = np.zeros(n + 1, dtype=np.int64)
@@ -124,16 +157,22 @@ def _pelt(S1, S2, N, beta, min_size):  # pragma: no cover - jitted
             s = cand[i]
             v = F[s]
             for j in range(d):
-                k = max(N[t, j] - N[s, j], 1.0)
-                a = S1[t, j] - S1[s, j]
-                v += S2[t, j] - S2[s, j] - a * a / k
+                k = max(P[0, t, j] - P[0, s, j], 1.0)
+                a = P[1, t, j] - P[1, s, j]
+                v += P[2, t, j] - P[2, s, j] - a * a / k
+                if trend:
+                    st = P[3, t, j] - P[3, s, j]
+                    ctt = P[4, t, j] - P[4, s, j] - st * st / k
+                    ctx = P[5, t, j] - P[5, s, j] - st * a / k
+                    if ctt > 1e-300:
+                        v -= ctx * ctx / ctt
             c[i] = v
             if v < best:
                 best = v
                 last[t] = s
         F[t] = best + beta
         k = 0
-        for i in range(m):  # PELT pruning (K = 0 for this cost)
+        for i in range(m):  # PELT pruning (K = 0 for these costs)
             if c[i] <= F[t]:
                 cand[k] = cand[i]
                 k += 1
@@ -141,14 +180,15 @@ def _pelt(S1, S2, N, beta, min_size):  # pragma: no cover - jitted
     return last
 
 
-def pelt(Z: np.ndarray, beta: float, min_size: int) -> list[int]:
-    """Optimal change points (segment starts, excluding 0) of the scaled series Z (n, d)."""
+def pelt(Z: np.ndarray, beta: float, min_size: int, trend: bool = False) -> list[int]:
+    """Optimal change points (segment starts, excluding 0) of the scaled series Z (n, d);
+    ``trend``: of the piecewise-linear (discontinuous) model, else of the mean."""
     Z = np.atleast_2d(Z.T).T
     n = Z.shape[0]
     if n < 2 * min_size:
         return []
-    cost = _Cost(Z)
-    last = _pelt(cost.S1, cost.S2, cost.N, float(beta), int(min_size))
+    cost = _Cost(Z, trend)
+    last = _pelt(cost.P, float(beta), int(min_size), bool(trend))
     cps = []
     t = n
     while t > 0:
@@ -228,3 +268,163 @@ def segment(X: np.ndarray, min_size: int, block: int | None = None,
         se = np.sqrt(sc.lr_var * (1.0 / na + 1.0 / nb))
         out.append(Change(t, size, se, _profile(cost, a, e, min_size), (a, t), (t, e)))
     return Segmentation(out, sc, b, n, min_size)
+
+
+# ---------------------------------------------------------------------- changes of slope
+@dataclass
+class TrendChange:
+    """One change of the piecewise-linear model at row ``index`` (start of the new segment):
+    per channel the slopes before / after (data units per row) with standard errors, the
+    jump of the fitted lines at ``index`` with its standard error, and the ``kind``:
+    ``"slope"`` when the slope change alone pays its BIC price (sum of z^2 over the
+    channels > d log n) and a continuous kink at ``index`` fits the two segments better
+    than a step (:func:`_kink_beats_step`), else ``"step"``."""
+
+    index: int
+    slope_before: np.ndarray
+    slope_after: np.ndarray
+    slope_se_before: np.ndarray
+    slope_se_after: np.ndarray
+    jump: np.ndarray
+    jump_se: np.ndarray
+    interval: tuple[int, int]
+    before: tuple[int, int]
+    after: tuple[int, int]
+    kind: str
+
+    @property
+    def slope_change(self) -> np.ndarray:
+        return self.slope_after - self.slope_before
+
+    @property
+    def slope_se(self) -> np.ndarray:
+        return np.hypot(self.slope_se_before, self.slope_se_after)
+
+    @property
+    def slope_z(self) -> np.ndarray:
+        return self.slope_change / self.slope_se
+
+    @property
+    def jump_z(self) -> np.ndarray:
+        return self.jump / self.jump_se
+
+
+@dataclass
+class TrendSegmentation:
+    changes: list[TrendChange]
+    scale: NoiseScale
+    beta: float
+    n: int
+    min_size: int
+
+    @property
+    def slopes(self) -> list[TrendChange]:
+        return [c for c in self.changes if c.kind == "slope"]
+
+
+def line_fit(x: np.ndarray, a: int, b: int, at: float) -> tuple[np.ndarray, np.ndarray,
+                                                                 np.ndarray, np.ndarray]:
+    """Least-squares line per column of x[a:b] (NaN rows left out), time in rows: slope (per
+    row), value at row ``at``, and the factors 1 / sum (t - tbar)^2 and
+    1 / n + (at - tbar)^2 / sum (t - tbar)^2 that give their variances times s^2."""
+    seg = x[a:b]
+    t = np.arange(a, b, dtype=float)[:, None]
+    ok = np.isfinite(seg)
+    n = np.maximum(ok.sum(axis=0), 1)
+    tb = np.sum(np.where(ok, t, 0.0), axis=0) / n
+    xb = np.sum(np.where(ok, seg, 0.0), axis=0) / n
+    dt = np.where(ok, t - tb, 0.0)
+    stt = np.maximum(np.sum(dt * dt, axis=0), 1e-300)
+    b1 = np.sum(dt * np.where(ok, seg - xb, 0.0), axis=0) / stt
+    return b1, xb + b1 * (at - tb), 1.0 / stt, 1.0 / n + (at - tb) ** 2 / stt
+
+
+def _kink_beats_step(Z: np.ndarray, tau: int) -> bool:
+    """On the scaled rows Z of two adjacent segments (change at ``tau``): does a continuous
+    kink (line + (t - tau)+) fit better than a step (line + 1{t >= tau}), summed over the
+    channels? Both have the same number of parameters."""
+    t = np.arange(Z.shape[0], dtype=float) / max(Z.shape[0], 1)
+    t0 = tau / max(Z.shape[0], 1)
+    rss = np.zeros(2)
+    for j in range(Z.shape[1]):
+        ok = np.isfinite(Z[:, j])
+        for k, extra in enumerate((np.maximum(t - t0, 0.0), (t >= t0).astype(float))):
+            A = np.column_stack([np.ones(t.size), t, extra])[ok]
+            _, res, *_ = np.linalg.lstsq(A, Z[ok, j], rcond=None)
+            rss[k] += float(res[0]) if res.size else 0.0
+    return bool(rss[0] < rss[1])
+
+
+def _refine(cps: list[int], cost: _Cost, n: int, w: int, beta: float,
+            min_size: int) -> list[int]:
+    """Back on the rows after the binned search: each change moved to its best row within
+    ``w`` of the bin edge (neighbours fixed), then changes whose removal raises the row cost
+    by less than ``beta`` dropped, smallest first (a step inside a bin leaves a short
+    corrective segment on the bin grid)."""
+    cps = list(cps)
+    for i in range(len(cps)):  # neighbours may come closer than min_size by < w rows
+        a = (cps[i - 1] if i else 0) + min(min_size, w)
+        e = (cps[i + 1] if i + 1 < len(cps) else n) - min(min_size, w)
+        taus = np.arange(max(cps[i] - w, a), min(cps[i] + w, e) + 1)
+        if taus.size:
+            lo, hi = (cps[i - 1] if i else 0), (cps[i + 1] if i + 1 < len(cps) else n)
+            cps[i] = int(taus[np.argmin(cost(lo, taus) + cost(taus, hi))])
+    while cps:
+        edges = [0] + cps + [n]
+        gain = [float(cost(edges[i], edges[i + 2])[0] - cost(edges[i], edges[i + 1])[0]
+                      - cost(edges[i + 1], edges[i + 2])[0]) for i in range(len(cps))]
+        k = int(np.argmin(gain))
+        if gain[k] >= beta:
+            break
+        cps.pop(k)
+    return cps
+
+
+def bin_means(X: np.ndarray, width: int) -> np.ndarray:
+    """NaN-aware means of consecutive ``width`` rows (the last bin may be shorter)."""
+    n, d = X.shape
+    k = -(-n // width)
+    Y = np.full((k * width, d), np.nan)
+    Y[:n] = X
+    Y = Y.reshape(k, width, d)
+    ok = np.isfinite(Y)
+    cnt = ok.sum(axis=1)
+    return np.where(cnt > 0, np.where(ok, Y, 0.0).sum(axis=1) / np.maximum(cnt, 1), np.nan)
+
+
+def segment_trend(X: np.ndarray, min_size: int, scale: NoiseScale | None = None,
+                  beta: float | None = None, block: int | None = None,
+                  pen_mult: float = PEN_MULT, width: int = TREND_BIN) -> TrendSegmentation:
+    """Changes of level and/or slope of X (n, d): PELT on the discontinuous piecewise-linear
+    Gaussian cost (a least-squares line per segment and channel, scaled by the long-run
+    variance), penalty :func:`penalty_trend` of n rows; each change classified step / slope.
+
+    The search runs on means of ``width`` rows (the long-run variance of such means is
+    lr_var / width; a slope change is located to hundreds of rows, so the bin costs no
+    resolution, and the search is width^2 times cheaper), then refined on the rows
+    (:func:`_refine`); slopes, jumps and the location interval are in rows, the lines
+    fitted on the rows themselves. ``scale``
+    default: :func:`noise_scale` with ``block`` (default :data:`TREND_BLOCK`): a block of
+    the order of the trend segments would take the trend for noise."""
+    X = np.atleast_2d(np.asarray(X, dtype=float).T).T
+    n, d = X.shape
+    sc = scale or noise_scale(X, block or TREND_BLOCK)
+    b = beta if beta is not None else penalty_trend(n, d, pen_mult)
+    w = max(int(width), 1)
+    Zb = bin_means(X, w) / np.sqrt(sc.lr_var / w)
+    mb = max(-(-min_size // w), 2)
+    cost = _Cost(X / np.sqrt(sc.lr_var), trend=True)
+    cps = _refine([c * w for c in pelt(Zb, b, mb, trend=True)], cost, n, w, b, min_size)
+    edges = [0] + cps + [n]
+    out = []
+    for i, t in enumerate(cps):
+        a, e = edges[i], edges[i + 2]
+        sb, vb, fsb, fvb = line_fit(X, a, t, t)
+        sa, va, fsa, fva = line_fit(X, t, e, t)
+        ssb, ssa = np.sqrt(sc.lr_var * fsb), np.sqrt(sc.lr_var * fsa)
+        chi_slope = float(np.sum((sa - sb) ** 2 / (ssb ** 2 + ssa ** 2)))
+        kind = "slope" if chi_slope > d * math.log(max(n, 2)) and \
+            _kink_beats_step(X[a:e] / np.sqrt(sc.lr_var), t - a) else "step"
+        out.append(TrendChange(t, sb, sa, ssb, ssa, va - vb, np.sqrt(sc.lr_var * (fvb + fva)),
+                               _profile(cost, a, e, min_size), (a, t), (t, e), kind))
+    return TrendSegmentation(out, sc, b, n, min_size)
