@@ -132,7 +132,8 @@ def test_withheld_scoring_structure(withheld_events):
     assert ev["witness"]["AFDP"]["withheld_from_diagnosis"]
     assert not ev["witness"]["GTEP"]["withheld_from_diagnosis"]
     assert w["matched"] + w["missed"] == len(w["steps"])
-    named = {e["row"] for e in ev["events"] if e["verdict"] == "inlet_filter_dp"}
+    named = {e["row"] for e in ev["events"]
+             if e["kind"] == "step" and e["verdict"] == "inlet_filter_dp"}
     assert w["events_named"] == len(named)
     for m in w["matches"]:
         assert abs(m["timing_error_rows"]) <= E.MATCH_ROWS and m["event_row"] in named
@@ -145,7 +146,16 @@ def test_withheld_scoring_structure(withheld_events):
             assert 0.0 <= d[k] <= 1.0
     for e in ev["events"]:
         assert isinstance(e["at_gap"], bool) and e["verdict"]
-        assert e["interval_rows"][0] <= e["row"] <= e["interval_rows"][1]
+        assert e["kind"] in ("step", "slope")
+        if e["kind"] == "step":
+            assert e["interval_rows"][0] <= e["row"] <= e["interval_rows"][1]
+        else:  # a slope event: slopes before / after with finite standard errors
+            assert e["interval_rows"][0] <= e["interval_rows"][1]
+            for c in ("CDP", "TAT", "TEY"):
+                assert e["size"][c] == pytest.approx(e["slope_after_per_1000_rows"][c]
+                                                     - e["slope_before_per_1000_rows"][c])
+                assert np.isfinite(e["slope_change_se_per_year"][c])
+                assert e["slope_change_se_per_year"][c] > 0
     # the record's clear filter changes (AFDP drops >= 1 mbar; measured: rows 14074, 20666,
     # 28444, -1.44 / -2.24 / -1.46 mbar, visible in the raw record) are among its own steps
     fc = w["filter_changes"]["rows"]

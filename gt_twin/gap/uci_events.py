@@ -8,7 +8,9 @@
    features: TIT, TIT^2, AT, AT^2, AT TIT, AH, AP, the base-load flag - the twin's inputs,
    never an output or a withheld column); r = R - delta(x).
 2. **Event finder** (:mod:`gt_twin.gap.changepoint`, PELT + BIC on the long-run variance):
-   on r jointly (CDP, TAT, TEY) and per channel, minimum segment :data:`MIN_ROWS` rows.
+   on r jointly (CDP, TAT, TEY) and per channel, minimum segment :data:`MIN_ROWS` rows;
+   steps (mean cost) and, separately, changes of slope (piecewise-linear cost, minimum
+   segment :data:`SLOPE_MIN_ROWS`; kind ``"slope"`` events beside the ``"step"`` ones).
 3. **What changed at each event**: every library effect visible in hourly means, as a step
    of its parameter at the event, linearised per row (the twin run with a unit step:
    J_k(t), fraction per unit), fitted to the step of the mean residual across the event
@@ -20,7 +22,8 @@
    error), the best effect when it removes >= SHRINK_MIN of the step (noise-weighted), is
    not at its plausible bound and leaves a chi^2 within the noise, else ``unexplained``;
    then excursion pairs (:func:`excursions`) of two different effects become
-   ``model_form``.
+   ``model_form``. A slope event is fitted the same way with each effect as a ramp of its
+   parameter from the change on (:func:`fit_slope`, bounds :data:`PLAUSIBLE_RATE`).
 4. **Gaps** in the record (outages, restarts: the hours below 100 MWh were removed) are rows
    where an ambient channel jumps from the previous row by more than :data:`GAP_Z` robust
    sd of its hour-to-hour change; events within :data:`MATCH_ROWS` of one are marked.
@@ -51,7 +54,12 @@ SHRINK_MIN = 0.5  # noise-weighted share of the step the named effect must remov
 ALPHA = 0.01  # chi^2 tail: step within noise (model_form) / remainder within noise
 FILTER_CHANGE_MBAR = 1.0  # an AFDP drop at least this large is a filter change
 REFERENCE_STEPS_PCT = (0.5, 1.0, 2.0, 4.0)  # power-meter steps for the finder's power
+SLOPE_MIN_ROWS = 720  # rows (a month of fired hours), shortest segment of the slope search
 N_INJECT = 20  # event-free positions per injected step (detectability)
+SLOPE_RATES_PCT = (2.0, 5.0, 10.0, 20.0)  # power-meter drifts injected, % per year of rows
+SLOPE_HALF = 4000  # rows each side of an injected drift's start (the window searched)
+SLOPE_MATCH = 2000  # rows: a slope change this close to the injected start is a detection
+N_SLOPE_INJECT = 10  # positions per injected drift
 INJECT_HALF = 500  # rows each side of an injection position (the window segmented)
 
 # The library's effects (gt_twin.plant.effects) as steps visible in hourly means, plus the
@@ -74,6 +82,13 @@ PLAUSIBLE = {"inlet_filter_dp": 5.0, "compressor_fouling": 5.0, "turbine_erosion
              "exhaust_back_pressure": 20.0, "ambient_humidity": 5.0,
              "firing_temperature": 20.0, "t7_setpoint": 10.0, "sensor_bias[CDP]": 3.0,
              "sensor_bias[TAT]": 3.0, "sensor_bias[TEY]": 3.0}
+# plausible rates of change per 1000 rows (fired hours) of a parameter that drifts (the
+# slope events' fits; assumptions: filter loading and fouling a few units per 1000 h at
+# most, set points and sensors drifting a fraction of their step bounds)
+PLAUSIBLE_RATE = {"inlet_filter_dp": 2.0, "compressor_fouling": 2.0, "turbine_erosion": 1.0,
+                  "exhaust_back_pressure": 5.0, "ambient_humidity": 1.0,
+                  "firing_temperature": 5.0, "t7_setpoint": 3.0, "sensor_bias[CDP]": 1.0,
+                  "sensor_bias[TAT]": 1.0, "sensor_bias[TEY]": 1.0}
 NOT_OBSERVABLE = {
     "fuel_lhv_drift": "no fuel flow: at the controller's TIT a heating-value change moves only "
                       "the fuel flow",
@@ -175,21 +190,31 @@ def fit_step(r: np.ndarray, J: dict[str, np.ndarray], X: np.ndarray, ref: Refere
     d = np.nanmean(ra, axis=0) - np.nanmean(rb, axis=0)
     var_noise = lr_var * (1.0 / na + 1.0 / nb)
     var_model = ref.step_var(X[b0:tau].mean(axis=0), X[tau:a1].mean(axis=0))
-    v = var_noise + var_model
-    w = 1.0 / v
+    S = {k: np.nanmean(Jk[tau:a1], axis=0) for k, Jk in J.items()}
+    return {"step": d.tolist(), "step_sd_noise": np.sqrt(var_noise).tolist(),
+            "step_sd_model": np.sqrt(var_model).tolist(),
+            **rank_effects(d, var_noise, var_model, S, PLAUSIBLE, ""),
+            "windows": [[b0, tau], [tau, a1]]}
+
+
+def rank_effects(d: np.ndarray, var_noise: np.ndarray, var_model: np.ndarray,
+                 S: dict[str, np.ndarray], bounds: dict[str, float], per: str) -> dict:
+    """Every effect's signature S[k] (residual change per unit) fitted to the change d
+    (per channel), weighted by 1 / (var_noise + var_model); ranking, confidence, verdict
+    (module doc). ``per``: suffix of the value's unit (e.g. "/1000 rows")."""
+    w = 1.0 / (var_noise + var_model)
     chi0 = float(np.sum(d * d * w))
     fits = []
-    for k, Jk in J.items():
-        s = np.nanmean(Jk[tau:a1], axis=0)
+    for k, s in S.items():
         sws = float(np.sum(s * s * w))
         if not np.isfinite(sws) or sws <= 0:
             continue
         th_free = float(np.sum(s * w * d)) / sws
-        th = min(max(th_free, -PLAUSIBLE[k]), PLAUSIBLE[k])  # 1-D constrained least squares
+        th = min(max(th_free, -bounds[k]), bounds[k])  # 1-D constrained least squares
         e = d - th * s
         chi = float(np.sum(e * e * w))
         fits.append({"effect": k, "value": th, "se": 1.0 / math.sqrt(sws),
-                     "unit": STEP_EFFECTS[k][1], "chi2": chi,
+                     "unit": STEP_EFFECTS[k][1] + per, "chi2": chi,
                      "at_plausible_bound": bool(th != th_free),
                      "shrinkage": 1.0 - math.sqrt(chi / chi0) if chi0 > 0 else 0.0})
     fits.sort(key=lambda f: f["chi2"])
@@ -206,10 +231,27 @@ def fit_step(r: np.ndarray, J: dict[str, np.ndarray], X: np.ndarray, ref: Refere
         verdict = best["effect"]
     else:
         verdict = "unexplained"
-    return {"step": d.tolist(), "step_sd_noise": np.sqrt(var_noise).tolist(),
-            "step_sd_model": np.sqrt(var_model).tolist(), "chi2_step": chi0,
-            "p_step_within_model": p_step, "windows": [[b0, tau], [tau, a1]],
-            "verdict": verdict, "ranking": fits}
+    return {"chi2_step": chi0, "p_step_within_model": p_step, "verdict": verdict,
+            "ranking": fits}
+
+
+def fit_slope(r: np.ndarray, J: dict[str, np.ndarray], X: np.ndarray, ref: Reference,
+              c: CP.TrendChange) -> dict:
+    """Every effect as a ramp of its parameter starting at the change (rate per 1000 rows)
+    fitted to the change of the residual's slope across it (the adjacent segments): a ramp
+    of rate q changes the residual's slope by q mean(J_k) over the later segment. Variance:
+    the slopes' long-run noise + the discrepancy's error for the change of the operating
+    point's slope (the features' slopes before / after)."""
+    d = 1000.0 * c.slope_change
+    var_noise = (1000.0 * c.slope_se) ** 2
+    xb, _, _, _ = CP.line_fit(X, *c.before, c.index)
+    xa, _, _, _ = CP.line_fit(X, *c.after, c.index)
+    var_model = ref.step_var(1000.0 * xb, 1000.0 * xa)
+    S = {k: np.nanmean(Jk[c.after[0]:c.after[1]], axis=0) for k, Jk in J.items()}
+    return {"slope_change_sd_noise_per_1000_rows": np.sqrt(var_noise).tolist(),
+            "slope_change_sd_model_per_1000_rows": np.sqrt(var_model).tolist(),
+            **rank_effects(d, var_noise, var_model, S, PLAUSIBLE_RATE, "/1000 rows"),
+            "windows": [list(c.before), list(c.after)]}
 
 
 # ---------------------------------------------------------------------- data helpers
@@ -279,14 +321,20 @@ def analyse_events(state: dict, withhold: tuple[str, ...] = (), progress=None) -
     per_channel = {}
     for j, c in enumerate(U.CHANNELS):
         s1 = CP.segment(r[:, j:j + 1], MIN_ROWS)
+        t1 = CP.segment_trend(r[:, j:j + 1], SLOPE_MIN_ROWS, scale=s1.scale)
         per_channel[c] = {"changes": len(s1.changes), "rows": [x.index for x in s1.changes],
+                          "slope_changes": len(t1.slopes),
+                          "slope_rows": [x.index for x in t1.slopes],
+                          "slope_change_pct_per_year": [
+                              float(100 * x.slope_change[0] * rows_per_year(D, x.index))
+                              for x in t1.slopes],
                           "noise": s1.scale.summary()}
     say(f"uci events: {len(seg.changes)} joint change points "
         f"({time.perf_counter() - t0:.0f} s)")
     events = []
     for c in seg.changes:
         f = fit_step(r, J, X, ref, seg.scale.lr_var, c.index, c.before, c.after)
-        ev = _change_json(D, c, list(U.CHANNELS), gap_rows)
+        ev = {"kind": "step", **_change_json(D, c, list(U.CHANNELS), gap_rows)}
         tey = float(np.nanmean(D["TEY"][c.after[0]:c.after[1]]))
         ev["size_TEY_MW"] = float(c.size[2] * tey)
         ev.update(f)
@@ -295,18 +343,33 @@ def analyse_events(state: dict, withhold: tuple[str, ...] = (), progress=None) -
     verdicts: dict[str, int] = {}
     for e in events:
         verdicts[e["verdict"]] = verdicts.get(e["verdict"], 0) + 1
+    # ---- changes of slope (the same PELT on the piecewise-linear cost, same noise scale)
+    tseg = CP.segment_trend(r, SLOPE_MIN_ROWS, scale=seg.scale)
+    step_rows = np.array([e["row"] for e in events], dtype=int)
+    slopes = [slope_json(D, c, r, J, X, ref, gap_rows, step_rows) for c in tseg.slopes]
+    slope_verdicts: dict[str, int] = {}
+    for e in slopes:
+        slope_verdicts[e["verdict"]] = slope_verdicts.get(e["verdict"], 0) + 1
+    say(f"uci events: {len(slopes)} joint slope changes ({time.perf_counter() - t0:.0f} s)")
     stable = [{"start": row_date(D, a), "end": row_date(D, b - 1), "rows": b - a}
               for a, b in seg.stable_stretches(5)]
     out = {
         "method": {"finder": "PELT (Killick, Fearnhead & Eckley 2012), BIC penalty "
                              "(d + 1) log n on the long-run variance",
+                   "slope_finder": "the same PELT on the discontinuous piecewise-linear "
+                                   "cost, BIC penalty (2 d + 1) log n; kind 'slope' when the "
+                                   "slope change pays d log n and a kink fits better than a "
+                                   "step",
+                   "slope_min_rows": SLOPE_MIN_ROWS, "slope_penalty": tseg.beta,
+                   "slope_changes_all_kinds": len(tseg.changes),
                    "min_rows": MIN_ROWS, "penalty": seg.beta, "window_rows": WINDOW,
                    "reference_years": list(REF_YEARS), "humidity_input": True,
                    "noise": seg.scale.summary(), "channels": list(U.CHANNELS)},
         "reference": {c: m.summary() for c, m in zip(U.CHANNELS, ref.models, strict=True)},
         "unsolved_rows": int((st == U.S.ST_FAIL).sum()),
         "gaps": {"rows": gap_rows.tolist(), "count": int(gap_rows.size)},
-        "events": events, "verdicts": verdicts, "per_channel": per_channel,
+        "events": sorted(events + slopes, key=lambda e: (e["row"], e["kind"])),
+        "verdicts": verdicts, "slope_verdicts": slope_verdicts, "per_channel": per_channel,
         "stable_stretches": stable, "not_observable": NOT_OBSERVABLE,
         "step_2013_2014": step_2013_2014(D, r, J, X, ref, seg, state),
         "noise_vs_baselines": noise_vs_baselines(D, r, refrows, gap_rows),
@@ -319,6 +382,7 @@ def analyse_events(state: dict, withhold: tuple[str, ...] = (), progress=None) -
         "steps": [{"size_pct": a, "size_MW_median": float(a / 100 * np.median(D["TEY"])),
                    **_detect(r, J, X, ref, seg, pos, a, "sensor_bias[TEY]")}
                   for a in REFERENCE_STEPS_PCT]}
+    out["slope_detectability_reference"] = slope_detectability(D, r, seg, tseg)
     hidden = state.get("hidden", {})
     witness = {}
     for col in WITHHELD_EFFECT:  # after the diagnosis: the recorded channels' own steps
@@ -331,6 +395,39 @@ def analyse_events(state: dict, withhold: tuple[str, ...] = (), progress=None) -
     out["series"] = {"r": r, "R": R}
     out["wall_s"] = time.perf_counter() - t0
     return out
+
+
+def rows_per_year(D: U.UciData, i: int) -> int:
+    """Rows (fired hours above 100 MWh) in the year of row i: the per-year scale of a slope."""
+    return int(np.sum(D.year == D.year[i]))
+
+
+def slope_json(D: U.UciData, c: CP.TrendChange, r, J, X, ref, gap_rows: np.ndarray,
+               step_rows: np.ndarray) -> dict:
+    """A slope event: slopes before / after per channel (fraction per 1000 rows and per
+    year of rows) with standard errors, the jump of the lines, and the ramp fits."""
+    names = list(U.CHANNELS)
+    ny = rows_per_year(D, c.index)
+
+    def per(v: np.ndarray, k: float) -> dict:
+        return dict(zip(names, (k * v).tolist(), strict=True))
+
+    f = fit_slope(r, J, X, ref, c)
+    tey = float(np.nanmean(D["TEY"][c.after[0]:c.after[1]]))
+    return {"kind": "slope", **row_date(D, c.index), "interval_rows": list(c.interval),
+            "size": per(c.slope_change, 1000.0), "size_unit": "fraction per 1000 rows",
+            "z": per(c.slope_z, 1.0),
+            "slope_before_per_1000_rows": per(c.slope_before, 1000.0),
+            "slope_after_per_1000_rows": per(c.slope_after, 1000.0),
+            "slope_se_before_per_1000_rows": per(c.slope_se_before, 1000.0),
+            "slope_se_after_per_1000_rows": per(c.slope_se_after, 1000.0),
+            "slope_before_per_year": per(c.slope_before, ny),
+            "slope_after_per_year": per(c.slope_after, ny),
+            "slope_change_se_per_year": per(c.slope_se, ny), "rows_per_year": ny,
+            "size_TEY_MW_per_1000_rows": float(1000.0 * c.slope_change[2] * tey),
+            "jump": per(c.jump, 1.0), "jump_z": per(c.jump_z, 1.0),
+            "at_gap": near(c.index, gap_rows), "at_step_event": near(c.index, step_rows),
+            "excursion": False, **f}
 
 
 def excursions(events: list[dict]) -> None:
@@ -476,6 +573,32 @@ def score_withheld(D: U.UciData, y: np.ndarray, col: str, r, J, X, ref, seg,
                 "matched": sum(1 for s in filt if s["row"] in {m["step_row"] for m in matches}),
                 "rows": [s["row"] for s in filt]},
             "noise": sw.scale.summary()}
+
+
+def slope_detectability(D: U.UciData, r: np.ndarray, seg: CP.Segmentation,
+                        tseg: CP.TrendSegmentation) -> dict:
+    """Share of positions where a power-meter drift (TEY residual ramp of the given % per
+    year of rows from the position on) is found as a slope change within SLOPE_MATCH rows,
+    windows of SLOPE_HALF rows each side searched at the whole record's penalty; and the
+    same share without injection (false positives)."""
+    n = len(D)
+    pos = np.linspace(SLOPE_HALF, n - SLOPE_HALF, N_SLOPE_INJECT).astype(int)
+    ny = n / len(set(D.year.tolist()))
+
+    def rate(q: float | None) -> float:
+        hit = 0
+        for p in pos:
+            w = r[p - SLOPE_HALF:p + SLOPE_HALF].copy()
+            if q is not None:
+                w[SLOPE_HALF:, 2] += q / 100.0 * np.arange(SLOPE_HALF) / ny
+            s = CP.segment_trend(w, SLOPE_MIN_ROWS, scale=seg.scale, beta=tseg.beta)
+            hit += any(abs(c.index - SLOPE_HALF) <= SLOPE_MATCH for c in s.slopes)
+        return hit / len(pos)
+
+    return {"effect": "sensor_bias[TEY] drift", "positions": int(pos.size),
+            "window_rows": 2 * SLOPE_HALF, "match_rows": SLOPE_MATCH,
+            "rows_per_year": ny, "false_positive_rate": rate(None),
+            "rates": [{"pct_per_year": q, "detection_rate": rate(q)} for q in SLOPE_RATES_PCT]}
 
 
 def free_positions(seg: CP.Segmentation, busy: np.ndarray, n: int) -> np.ndarray:

@@ -55,8 +55,8 @@ def plot_events(res: dict, ev: dict, out: Path) -> dict[str, str]:
     for e in ev["events"]:
         col = VERDICT_COLOURS.get(e["verdict"], "tab:green")
         for ax in axes[:3]:
-            ax.axvline(e["row"], color=col, lw=0.8, alpha=0.8,
-                       ls=":" if e["excursion"] else "-")
+            ax.axvline(e["row"], color=col, lw=1.4 if e["kind"] == "slope" else 0.8, alpha=0.8,
+                       ls="--" if e["kind"] == "slope" else ":" if e["excursion"] else "-")
     for g in ev["gaps"]["rows"]:
         axes[0].plot([g, g], [0.9, 1.0], color="k", lw=0.5, transform=axes[0].get_xaxis_transform())
     st = res["series"]["state"]
@@ -74,8 +74,8 @@ def plot_events(res: dict, ev: dict, out: Path) -> dict[str, str]:
         for ax in axes:
             ax.axvline(int(np.searchsorted(ys, y)), color="k", lw=0.3, ls="--")
     axes[0].set_title("reference-relative residual (daily means); events: green = named effect,"
-                      " red = unexplained, grey = model_form, dotted = excursion pair; "
-                      "black ticks = gaps", fontsize=8)
+                      " red = unexplained, grey = model_form, dotted = excursion pair, "
+                      "dashed = change of slope; black ticks = gaps", fontsize=8)
     axes[-1].set_xlabel("row (hour above 100 MWh) since 2011-01-01; dashed = new year")
     fig.tight_layout()
     p = out / "uci_events.png"
@@ -86,23 +86,49 @@ def plot_events(res: dict, ev: dict, out: Path) -> dict[str, str]:
 
 def markdown(ev: dict, figs: dict[str, str]) -> str:
     m = ev["method"]
+    slopes = [e for e in ev["events"] if e["kind"] == "slope"]
     L = ["## Events in time (reference-relative residual)", "",
          f"Finder: {m['finder']}; minimum segment {m['min_rows']} rows; reference years "
-         f"{m['reference_years']}; humidity (AH) a twin input. {len(ev['events'])} joint "
-         f"change points; verdicts {ev['verdicts']}; {ev['gaps']['count']} gaps in the record.",
+         f"{m['reference_years']}; humidity (AH) a twin input. {len(ev['events']) - len(slopes)} "
+         "joint "
+         f"change points; verdicts {ev['verdicts']}; {ev['gaps']['count']} gaps in the record. "
+         f"Changes of slope ({m['slope_finder']}; minimum segment {m['slope_min_rows']} rows): "
+         f"{len(slopes)}, verdicts {ev['slope_verdicts']}.",
          "", f"![events]({Path(figs['events']).name})", "",
-         "| row | year | approx. date | CDP % | TAT % | TEY % | TEY MW | verdict | best effect"
-         " (step) | shrinkage | confidence | gap | excursion | what AFDP / GTEP say |",
-         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+         "Sizes: a step in % (TEY in MW); a slope change in % per 1000 rows (TEY in MW per "
+         "1000 rows), its best effect as a ramp per 1000 rows.", "",
+         "| row | year | approx. date | kind | CDP | TAT | TEY | TEY MW | verdict | best effect"
+         " | shrinkage | confidence | gap | excursion | what AFDP / GTEP say |",
+         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for e in ev["events"]:
         b = e["ranking"][0] if e["ranking"] else None
         best = f"{b['effect']} {b['value']:+.2f} {b['unit']}" if b else "-"
-        L.append(f"| {e['row']} | {e['year']} | {e['approx_date']} | "
+        mw = e.get("size_TEY_MW", e.get("size_TEY_MW_per_1000_rows"))
+        L.append(f"| {e['row']} | {e['year']} | {e['approx_date']} | {e['kind']} | "
                  + " | ".join(f"{100 * e['size'][c]:+.2f}" for c in U.CHANNELS)
-                 + f" | {e['size_TEY_MW']:+.2f} | {e['verdict']} | {best} | "
+                 + f" | {mw:+.2f} | {e['verdict']} | {best} | "
                  f"{b['shrinkage']:.0%} | {b['confidence']:.2f} | "
                  f"{'yes' if e['at_gap'] else ''} | {'yes' if e['excursion'] else ''} | "
                  f"{_witness_note(ev, e['row'])} |")
+    if slopes:
+        L += ["", "Changes of slope, per year of rows (slope before -> after ± se of the "
+              "change, % per year):", "",
+              "| row | approx. date | CDP | TAT | TEY | jump z (CDP, TAT, TEY) | at step event |",
+              "|---|---|---|---|---|---|---|"]
+        for e in slopes:
+            L.append(f"| {e['row']} | {e['approx_date']} | " + " | ".join(
+                f"{100 * e['slope_before_per_year'][c]:+.2f} -> "
+                f"{100 * e['slope_after_per_year'][c]:+.2f} ± "
+                f"{100 * e['slope_change_se_per_year'][c]:.2f}" for c in U.CHANNELS)
+                + " | " + ", ".join(f"{e['jump_z'][c]:+.1f}" for c in U.CHANNELS)
+                + f" | {'yes' if e['at_step_event'] else ''} |")
+    sd = ev.get("slope_detectability_reference")
+    if sd:
+        L += ["", f"Power of the slope search on this record: a power-meter drift injected at "
+              f"{sd['positions']} positions ({sd['window_rows']}-row windows, found within "
+              f"{sd['match_rows']} rows): " + ", ".join(
+                  f"{x['pct_per_year']:g} %/yr {x['detection_rate']:.0%}" for x in sd["rates"])
+              + f"; false positives {sd['false_positive_rate']:.0%}."]
     L += ["", "Longest stable stretches: " + "; ".join(
         f"rows {s['start']['row']}-{s['end']['row']} ({s['rows']} rows, "
         f"{s['start']['approx_date']} to {s['end']['approx_date']})"
@@ -142,8 +168,10 @@ def markdown(ev: dict, figs: dict[str, str]) -> str:
 
 
 def summary_lines(ev: dict, events: list[dict]) -> list[str]:
-    out = [f"  events: {len(events)} change points, verdicts {ev['verdicts']}, "
-           f"{sum(e['at_gap'] for e in events)} at gaps"]
+    st = [e for e in events if e["kind"] == "step"]
+    out = [f"  events: {len(st)} change points, verdicts {ev['verdicts']}, "
+           f"{sum(e['at_gap'] for e in st)} at gaps; {len(events) - len(st)} changes of "
+           f"slope, verdicts {ev['slope_verdicts']}"]
     for name, w in (ev.get("withheld") or {}).items():
         out.append(f"  withheld {name}: {len(w['steps'])} {w['column']} steps, matched "
                    f"{w['matched']}, missed {w['missed']}, named not explained "
