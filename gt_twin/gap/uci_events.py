@@ -520,7 +520,8 @@ def noise_vs_baselines(D: U.UciData, r: np.ndarray, refrows: np.ndarray,
 def score_withheld(D: U.UciData, y: np.ndarray, col: str, r, J, X, ref, seg,
                    events: list[dict], gap_rows: np.ndarray) -> dict:
     """The withheld column's own steps (same finder, after the diagnosis) against the events
-    named as its effect; detectability of each of its steps on the twin's residuals."""
+    named as its effect; detectability of each of its steps on the twin's residuals; its
+    own changes of slope (the slope search, after the diagnosis; e.g. filter loading)."""
     eff = WITHHELD_EFFECT[col]
     yc, corr = load_corrected(y, D)
     sw = CP.segment(yc[:, None], MIN_ROWS)
@@ -560,6 +561,12 @@ def score_withheld(D: U.UciData, y: np.ndarray, col: str, r, J, X, ref, seg,
         s["detectability"] = {"positions": int(pos.size), "detection_rate": d["found"],
                               "named_rate": d["named"], "false_positive_rate": fp["found"],
                               "false_named_rate": fp["named"]}
+    tw = CP.segment_trend(yc[:, None], SLOPE_MIN_ROWS, scale=sw.scale)
+    slopes = [{**row_date(D, c.index), "interval_rows": list(c.interval),
+               "slope_before_mbar_per_1000_rows": float(1000 * c.slope_before[0]),
+               "slope_after_mbar_per_1000_rows": float(1000 * c.slope_after[0]),
+               "slope_change_se_mbar_per_1000_rows": float(1000 * c.slope_se[0]),
+               "at_gap": near(c.index, gap_rows)} for c in tw.slopes]
     filt = [s for s in steps if s["size_mbar"] <= -FILTER_CHANGE_MBAR] if col == "AFDP" else []
     te = [abs(m["timing_error_rows"]) for m in matches]
     return {"column": col, "effect": eff, "correction": corr,
@@ -572,17 +579,24 @@ def score_withheld(D: U.UciData, y: np.ndarray, col: str, r, J, X, ref, seg,
                 "threshold_mbar": -FILTER_CHANGE_MBAR, "count": len(filt),
                 "matched": sum(1 for s in filt if s["row"] in {m["step_row"] for m in matches}),
                 "rows": [s["row"] for s in filt]},
+            "slope_changes": slopes, "changes_of_slope_search": len(tw.changes),
             "noise": sw.scale.summary()}
 
 
 def slope_detectability(D: U.UciData, r: np.ndarray, seg: CP.Segmentation,
                         tseg: CP.TrendSegmentation) -> dict:
-    """Share of positions where a power-meter drift (TEY residual ramp of the given % per
-    year of rows from the position on) is found as a slope change within SLOPE_MATCH rows,
-    windows of SLOPE_HALF rows each side searched at the whole record's penalty; and the
-    same share without injection (false positives)."""
+    """Share of positions (none within SLOPE_HALF rows of a found slope change) where a
+    power-meter drift (TEY residual ramp of the given % per year of rows from the position
+    on) is found as a slope change within SLOPE_MATCH rows, windows of SLOPE_HALF rows each
+    side searched at the whole record's penalty; and the same share without injection
+    (false positives)."""
     n = len(D)
-    pos = np.linspace(SLOPE_HALF, n - SLOPE_HALF, N_SLOPE_INJECT).astype(int)
+    cand = np.arange(SLOPE_HALF, n - SLOPE_HALF + 1, 97)
+    busy = np.array([c.index for c in tseg.slopes], dtype=int)
+    if busy.size:  # no found slope change inside the window
+        cand = cand[np.min(np.abs(cand[:, None] - busy[None, :]), axis=1) > SLOPE_HALF]
+    pos = cand[np.linspace(0, cand.size - 1, min(N_SLOPE_INJECT, cand.size)).astype(int)] \
+        if cand.size else cand
     ny = n / len(set(D.year.tolist()))
 
     def rate(q: float | None) -> float:
@@ -593,7 +607,7 @@ def slope_detectability(D: U.UciData, r: np.ndarray, seg: CP.Segmentation,
                 w[SLOPE_HALF:, 2] += q / 100.0 * np.arange(SLOPE_HALF) / ny
             s = CP.segment_trend(w, SLOPE_MIN_ROWS, scale=seg.scale, beta=tseg.beta)
             hit += any(abs(c.index - SLOPE_HALF) <= SLOPE_MATCH for c in s.slopes)
-        return hit / len(pos)
+        return hit / max(len(pos), 1)
 
     return {"effect": "sensor_bias[TEY] drift", "positions": int(pos.size),
             "window_rows": 2 * SLOPE_HALF, "match_rows": SLOPE_MATCH,

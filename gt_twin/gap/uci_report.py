@@ -134,6 +134,12 @@ def markdown(ev: dict, figs: dict[str, str]) -> str:
         f"{s['start']['approx_date']} to {s['end']['approx_date']})"
         for s in ev["stable_stretches"]), ""]
     for name, w in (ev.get("withheld") or {}).items():
+        sl = w.get("slope_changes") or []
+        slope_line = [f"{w['column']}'s own changes of slope (same slope search): {len(sl)}" + (
+            ": " + "; ".join(f"row {x['row']} ({x['approx_date']}) "
+                             f"{x['slope_before_mbar_per_1000_rows']:+.2f} -> "
+                             f"{x['slope_after_mbar_per_1000_rows']:+.2f} mbar/1000 rows"
+                             for x in sl) if sl else "") + ".", ""]
         L += [f"### Withheld `{name}` ({w['column']}), scored after the diagnosis", "",
               f"{len(w['steps'])} steps of {w['column']} (same finder, operating point "
               f"removed); events named `{w['effect']}`: {w['events_named']}; matched "
@@ -149,7 +155,7 @@ def markdown(ev: dict, figs: dict[str, str]) -> str:
                      f"{'yes' if s['found_any_event_within'] else ''}"
                      f" | {d['detection_rate']:.0%} | {d['named_rate']:.0%} | "
                      f"{d['false_positive_rate']:.0%} |")
-        L.append("")
+        L += [""] + slope_line
     s = ev["step_2013_2014"]
     L += ["### The 2013/2014 step", "",
           "Step of the residual (1000 rows each side): " + ", ".join(
