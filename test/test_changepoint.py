@@ -158,7 +158,7 @@ def test_trend_pelt_equals_optimal_partitioning(seed):
 # Measured over seeds 0-39 (this series, minimum segment 720 rows): both kinks found as
 # "slope" in 40 of 40 and no other change; timing error -1755..+1900 rows at the -1.5 %/yr
 # kink, -2365..+2537 at the +1 %/yr one; 79 of 80 90 % intervals hold the true row; the
-# slope change within 4.05 of its standard error (90 % within 1.9). A single kink with one
+# slope change within 4.04 of its standard error (90 % within 1.9). A single kink with one
 # year each side: 0.5 %/yr found 20 of 40, 1 %/yr 39 of 40, 2 %/yr 40 of 40.
 # Tolerances: 2400 / 3000 rows (margins ~500 rows), >= 80 % of the intervals, 5 se.
 def test_slope_changes_found_at_their_times():
@@ -198,3 +198,36 @@ def test_a_kink_is_not_called_a_step_nor_a_step_a_kink():
     assert [c.kind for c in cs] == ["step"] and abs(cs[0].index - 2000) <= 24
     assert ck[0].slope_change[0] == pytest.approx(0.002, rel=0.1)
     assert cs[0].jump[0] == pytest.approx(2.0, abs=0.1)
+
+
+def measure_slopes(seeds: int = 40) -> None:
+    """The figures quoted above and in docs/uci.md §2 (``python test/test_changepoint.py``)."""
+    err: dict[int, list[int]] = {t: [] for t, _ in KINKS}
+    cov = tot = bad = 0
+    zmax = 0.0
+    for s in range(seeds):
+        ch = CP.segment_trend(drift_series(s)[:, None], 720).changes
+        if [c.kind for c in ch] != ["slope", "slope"]:
+            bad += 1
+            continue
+        for c, (t, ds) in zip(ch, KINKS, strict=True):
+            err[t].append(c.index - t)
+            cov += c.interval[0] <= t <= c.interval[1]
+            tot += 1
+            zmax = max(zmax, abs(c.slope_change[0] * H - ds) / (c.slope_se[0] * H))
+    print(f"drift series: {seeds - bad}/{seeds} exactly two slope changes; timing error "
+          + ", ".join(f"{min(v)}..{max(v)} rows at {t}" for t, v in err.items())
+          + f"; intervals {cov}/{tot}; max |error|/se {zmax:.2f}")
+    for ds in (0.5, 1.0, 2.0):
+        f = sum(any(abs(c.index - H) < 3000 for c in CP.segment_trend(
+            drift_series(s, ((H, ds),), 2 * H)[:, None], 720).slopes) for s in range(seeds))
+        print(f"one kink of {ds} %/yr, a year each side: found {f}/{seeds}")
+    kinds = [c.kind for s in range(seeds)
+             for c in CP.segment_trend(series(s)[:, None], 720).changes]
+    noise = sum(len(CP.segment_trend(series(s, ())[:, None], 720).changes) for s in range(seeds))
+    print(f"step series: {kinds.count('step')} step, {kinds.count('slope')} slope; "
+          f"noise: {noise} changes")
+
+
+if __name__ == "__main__":
+    measure_slopes()
