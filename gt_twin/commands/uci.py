@@ -10,11 +10,15 @@ reference-relative residual, what changed at each; docs/uci.md). ``--withhold dP
 against that channel's own steps. ``--json`` keys: ``data``, ``design``, ``calibration``,
 ``noise``, ``baseline_yearly``, ``drift``, ``ranking`` [{``effect``, ``params``, ``shrinkage``,
 ``dbic``, ``per_channel``}], ``combined``, ``combined_yearly``, ``where``, ``events``
-[{``row``, ``year``, ``approx_date``, ``effect`` (= ``verdict``), ``size``, ``z``,
-``interval_rows``, ``at_gap``, ``excursion``, ``ranking``, ...}], ``score`` (the withheld
+[{``kind`` ("step" | "slope"), ``row``, ``year``, ``approx_date``, ``effect``
+(= ``verdict``), ``size`` (a step: fraction; a slope: change of slope, fraction per 1000
+rows), ``z``, ``interval_rows``, ``at_gap``, ``excursion``, ``ranking``, ...; a slope also
+``slope_before/after_per_1000_rows``, ``slope_before/after_per_year``,
+``slope_change_se_per_year``, ``jump``, ``at_step_event``}], ``score`` (the withheld
 channels' scores, null without ``--withhold``), ``event_analysis`` {``method``,
-``verdicts``, ``stable_stretches``, ``step_2013_2014``, ``noise_vs_baselines``,
-``detectability_reference``, ``witness``, ``withheld``, ``gaps``, ``per_channel``},
+``verdicts``, ``slope_verdicts``, ``stable_stretches``, ``step_2013_2014``,
+``noise_vs_baselines``, ``detectability_reference``, ``slope_detectability_reference``,
+``witness``, ``withheld``, ``gaps``, ``per_channel``},
 ``limits``, ``report`` (with ``--report``/``--out DIR``), ``wall_s``.
 """
 
