@@ -21,6 +21,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "island (the paper's): Ngen in, n simulated and compared")
     p.add_argument("--correction", default=None,
                    help="correction factors YAML or calibration record (default: defaults)")
+    p.add_argument("--reference", default=None,
+                   help="healthy reference bag (or the calibration record made from one): "
+                        "the detectors judge residuals against it (docs/monitoring.md); 'learn': "
+                        "learn the reference on the bag's first 600 s")
     p.add_argument("--out", default="replay_out",
                    help="output folder: <bag>_twin (bag) and <bag>_report.png")
     p.add_argument("--namespace", default=None,
@@ -62,7 +66,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     progress(f"replay: {len(msgs)} plant messages; running the {args.model.upper()} twin "
              f"({args.mode} mode)")
     res = replay(args.bag, model=args.model, correction=args.correction, out=Path(args.out),
-                 config=cfg, report=not args.no_report, messages=msgs)
+                 config=cfg, report=not args.no_report, messages=msgs,
+                 reference=args.reference)
     out = res.summary()
     lines = [f"replay {args.bag} ({args.mode} mode): {res.samples} input samples, "
              f"{res.measurements} measurements, {out['residuals']} residuals, real-time "
@@ -74,6 +79,12 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                      f"{det['warn_s']:.0f} s WARN, {det['error_s']:.0f} s ERROR"
                      + (f", first WARN at {det['first_warn_s']:.3f} s from the bag's start"
                         if det["first_warn_s"] is not None else ""))
+    if res.monitor is not None:
+        al = res.monitor["alarms"]
+        first = next((h for h in al["history"] if h["event"] == "raised"), None)
+        lines.append(f"  reference detectors ({res.monitor['method']}, reference "
+                     f"{res.monitor['source']}): "
+                     + (f"first alarm: {first['text']}" if first else "no alarm"))
     if warning:
         lines.append(f"  WARNING: {warning}")
     lines.append(f"  output bag {res.output_bag}" + (f", report {res.report}"

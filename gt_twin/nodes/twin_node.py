@@ -44,12 +44,15 @@ from rclpy.qos import (
 )
 from rclpy.qos_overriding_options import QoSOverridingOptions
 from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
 
 from gt_twin.errors import GtTwinError
 from gt_twin.model.correction import BOUNDS, FACTOR_NAMES, CorrectionFactors
 from gt_twin.model.engine import Engine
 from gt_twin.model.layout import P_INDEX
 from gt_twin.twin.monitoring import ERROR, OK, STALE, DetectorConfig
+from gt_twin.twin.reference_monitor import alarms_message, learn_for_runtime, relearn_request
 from gt_twin.twin.runtime import (
     NS_PER_S,
     TOPIC_CORRECTION,
@@ -169,6 +172,10 @@ class TwinNode(Node):
                                (TOPIC_STATE, OUTPUT_QOS), (TOPIC_CORRECTION, LATCHED_QOS))
         }
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", OUTPUT_QOS)
+        # reference detectors (docs/monitoring.md): latched alarms, operator re-learn
+        self._alarms_pub = self.create_publisher(String, "twin/alarms", LATCHED_QOS)
+        self._alarms_version = -1
+        self.create_service(Trigger, "~/relearn", self._on_relearn)
         self._reverting = False
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._post_set_parameters)
@@ -195,6 +202,11 @@ class TwinNode(Node):
                                "or a model change compiles them: ~30-60 s)")
         self._declare_engine_parameters()
         runtime = self._make_runtime()
+        if self._p("reference"):
+            try:
+                learn_for_runtime(runtime, self._p("reference"))
+            except (GtTwinError, OSError, ValueError) as exc:  # one line, no traceback
+                raise SystemExit(f"twin_node: reference: {exc}") from None
         runtime.warm_up()
         self.warm_up_s = time.monotonic() - t0
         self._seen = dict(runtime.counters)
@@ -249,6 +261,9 @@ class TwinNode(Node):
             dp(f"correction.{name}", getattr(base, name),
                _float(f"correction factor {name} (Table 4 range; effective at the next "
                       "step boundary, blended over factor_ramp)", lo, hi))
+        dp("reference", "", _str("healthy reference bag (or the calibration record made "
+                                 "from one): residuals judged against it "
+                                 "(docs/monitoring.md); empty: the detectors learn as before"))
         dp("stale_timeout", 2.0, _float("s of wall time without a valid input -> STALE",
                                         0.01, 3600.0))
         dp("settle_time", 5.0, _float("s of plant time after a (re)trim or a factor change "
@@ -483,6 +498,15 @@ class TwinNode(Node):
             message="; ".join(events.values()) if events else "no QoS-incompatible peer seen",
             hardware_id=hw, values=[KeyValue(key=k, value=v) for k, v in events.items()])
 
+    def _on_relearn(self, request: Trigger.Request, response: Trigger.Response
+                    ) -> Trigger.Response:
+        """``~/relearn``: the reference detectors take the last window as the reference."""
+        rt = self.runtime
+        ok, text = relearn_request(rt.monitor if rt is not None else None)
+        response.success, response.message = ok, text
+        self.get_logger().info(f"relearn: {text}")
+        return response
+
     def _on_timer(self) -> None:
         msg = DiagnosticArray()
         msg.header.stamp = self._wall.now().to_msg()
@@ -501,6 +525,10 @@ class TwinNode(Node):
         now = time.monotonic()
         msg.status = [diagnostic_status(d) for d in rt.diagnostics(now)] + [self._qos_status()]
         self._diag_pub.publish(msg)
+        alarms = alarms_message(rt.monitor, rt.name, rt.hardware_id)
+        if alarms is not None and alarms[0] != self._alarms_version:
+            self._alarms_version = alarms[0]
+            self._alarms_pub.publish(String(data=alarms[1]))
         age = rt.input_age(now)
         stale = rt.trimmed and (age is None or age > rt.config.stale_timeout)
         if stale and not self._was_stale:

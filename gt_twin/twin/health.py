@@ -184,6 +184,7 @@ def channel_status(rt: TwinRuntime, ch: str, stamp: int | None) -> Diagnostic:
     det = rt.detectors[ch]
     ans = rt.answers
     values = det.describe()
+    monitor = getattr(rt, "monitor", None)
     r = ans.last_residual.get(ch)
     values["residual"] = fmt(r) if r is not None else "none"
     values["invalid_measurements"] = str(ans.invalid_channel[ch])
@@ -191,6 +192,8 @@ def channel_status(rt: TwinRuntime, ch: str, stamp: int | None) -> Diagnostic:
         level, msg = STALE, "no residual yet"
     elif rt.settling(stamp):
         level, msg = STALE, f"paused: {rt.clock.settle_reason}"
+    elif monitor is not None:  # reference detectors: the alarm says what and since when
+        level, msg = (OK if det.learning else det.level), monitor.message(ch)
     elif det.learning:
         level = OK
         msg = f"learning the noise level ({det.n_learn}/{det.config.learn_samples})"
@@ -199,6 +202,27 @@ def channel_status(rt: TwinRuntime, ch: str, stamp: int | None) -> Diagnostic:
         msg = {OK: "residual within the noise", WARN: "residual drifting (WARN)",
                ERROR: "residual far outside the noise (ERROR)"}[level]
     return Diagnostic(f"{rt.name}: residual {ch}", level, msg, rt.hardware_id, values)
+
+
+def unit_status(rt: TwinRuntime, stamp: int | None) -> Diagnostic:
+    """``<name>: residual unit``: the MEWMA across channels of the reference monitor, and
+    the active alarms in one line (docs/monitoring.md)."""
+    m = rt.monitor
+    values = {"reference": m.source, "blocks": str(m.blocks), "relearns": str(m.relearns),
+              "last_relearn": m.last_relearn,
+              "active_alarms": "; ".join(a.text() for a in m.alarms.active.values())}
+    if m.det is not None:
+        thr = m.det.thr.mewma
+        values.update({"mewma_t2": fmt(m.det.t2), "mewma_warn_error": f"{thr[0]:.4g} / "
+                       f"{thr[1]:.4g}"})
+    if stamp is None:
+        level, msg = STALE, "no residual yet"
+    elif rt.settling(stamp):
+        level, msg = STALE, f"paused: {rt.clock.settle_reason}"
+    else:
+        level = OK if m.learning else m.unit_level
+        msg = m.unit_message()
+    return Diagnostic(f"{rt.name}: residual unit", level, msg, rt.hardware_id, values)
 
 
 def calibration_status(rt: TwinRuntime, now_s: float) -> Diagnostic:

@@ -241,6 +241,7 @@ class ReplayResult:
     outputs: dict[str, int] = field(default_factory=dict)
     read: dict[str, Any] | None = None  # the bag reader's ReadReport (as_dict)
     read_warning: str = ""  # '' when the whole bag was read, else what was lost
+    monitor: dict[str, Any] | None = None  # the reference detectors (--reference)
 
     @property
     def realtime_factor(self) -> float:
@@ -303,7 +304,23 @@ class ReplayResult:
             "diagnostics": [{"name": d.name, "level": d.level_name, "message": d.message}
                             for d in self.final_diagnostics],
             "read": self.read, "read_warning": self.read_warning,
+            **({"monitor": self.monitor} if self.monitor is not None else {}),
         }
+
+
+def monitor_summary(rt: TwinRuntime) -> dict[str, Any]:
+    """The reference detectors' part of the replay JSON: reference, thresholds, alarms."""
+    m = rt.monitor
+    out: dict[str, Any] = {"reference": m.model.summary() if m.model is not None else None,
+                           "source": m.source, "method": m.cfg.method, "blocks": m.blocks,
+                           "config": {k: v for k, v in m.cfg.__dict__.items()},
+                           "unit_level": LEVEL_NAMES[m.unit_level],
+                           "alarms": m.alarms.as_dict()}
+    if m.det is not None:
+        out["thresholds"] = {c: {"ewma_L": t.ewma, "cusum_k": t.cusum_k, "cusum_h": t.cusum}
+                             for c, t in zip(m.channels, m.det.thr_ch, strict=True)}
+        out["thresholds"]["unit_mewma_H"] = m.det.thr.mewma
+    return out
 
 
 def level_spans(t: np.ndarray, levels: np.ndarray) -> list[tuple[float, float, int]]:
@@ -340,13 +357,25 @@ def replay(bag: str | Path, *, model: str = "icv", correction: str | Path | None
            out: str | Path | None = None, namespace: str | None = None,
            config: RuntimeConfig | None = None, diagnostics_period: float = 1.0,
            report: bool = True, runtime: TwinRuntime | None = None,
-           messages: PlantMessages | None = None, mode: str | None = None) -> ReplayResult:
+           messages: PlantMessages | None = None, mode: str | None = None,
+           reference: str | Path | None = None, monitor: Any = None) -> ReplayResult:
     """Replay ``bag`` in-process; write ``<out>/<bag>_twin`` (bag) and ``_report.png``.
 
-    ``mode`` grid | island (default: the config's, grid).
+    ``mode`` grid | island (default: the config's, grid). ``reference``: a healthy bag (or
+    the calibration record made from one) the detectors judge the residuals against
+    (:mod:`gt_twin.twin.reference_monitor`; ``monitor`` its MonitorConfig).
     """
     msgs = messages if messages is not None else read_plant_messages(bag, namespace)
     rt = runtime or make_runtime(model, correction, config, mode=mode)
+    if reference is not None:
+        from gt_twin.twin.reference_monitor import learn_for_runtime
+
+        if str(reference) == "learn":  # learn on the bag's own first window
+            rt.use_reference(None, monitor)
+        else:
+            learn_for_runtime(rt, str(reference), monitor, namespace)
+    if rt.monitor is not None and len(msgs):
+        rt.monitor.set_origin(int(msgs.stamp_ns.min()))
     channels = rt.channels
     out_dir = Path(out) if out is not None else None
     stem = Path(bag).name.removesuffix(".mcap") or "bag"
@@ -417,6 +446,8 @@ def replay(bag: str | Path, *, model: str = "icv", correction: str | Path | None
         outputs={k: v for k, v in outs.counts.items()},
         read=msgs.report.as_dict() if msgs.report is not None else None,
         read_warning=read_warning(msgs.report))
+    if rt.monitor is not None:
+        res.monitor = monitor_summary(rt)
     if report and out_dir is not None:
         res.report = str(plot_report(res, out_dir / f"{stem}_report.png"))
     return res

@@ -60,6 +60,7 @@ from gt_twin.twin.health import (
     calibration_status,
     channel_status,
     model_status,
+    unit_status,
 )
 from gt_twin.twin.inputs import InputGate, StampedHold, as_dict
 from gt_twin.twin.monitoring import DetectorConfig, ResidualDetector
@@ -176,7 +177,9 @@ class TwinRuntime:
         self.health = Health()
         self.input_gaps = StreamGaps(reset_s=0.0)  # samples lost before the twin
         self.measurement_gaps = StreamGaps(reset_s=cfg.max_gap)
-        self.detectors = {ch: ResidualDetector(cfg.detector) for ch in self.channels}
+        self.detectors: dict[str, Any] = {ch: ResidualDetector(cfg.detector)
+                                          for ch in self.channels}
+        self.monitor: Any = None  # a ReferenceMonitor once use_reference() is called
         self._u: dict[str, float] | None = None  # held input (SI; grid: n may be absent)
         self._u_stamp = 0  # stamp of the held input sample
         self._u_used: dict[str, float] = {}  # input the last sample was computed with
@@ -291,6 +294,9 @@ class TwinRuntime:
             return None
         h.last_good_input_s = now_s if now_s is not None else stamp_ns / NS_PER_S
         self._extra_in = extra
+        if self.monitor is not None:  # the operating point of the reference detectors
+            self.monitor.add_input(stamp_ns, u["T0"], u.get("Ngen", extra.get("Ngen", math.nan)),
+                                   u["IGV"])
         if self.grid:  # the measured generator power of this sample (W)
             self.ngen.add(stamp_ns, extra.get("Ngen", math.nan))
         return u
@@ -474,9 +480,12 @@ class TwinRuntime:
         if self.answers.rejected != before:
             c["values_rejected"] += self.answers.rejected - before
         if not self.clock.settling(stamp_ns):
-            det = self.detectors
-            for ch, r in core:
-                det[ch].update(r)
+            if self.monitor is not None:
+                self.monitor.add_residual(stamp_ns, core, meas)
+            else:
+                det = self.detectors
+                for ch, r in core:
+                    det[ch].update(r)
         if rn:
             self.health.counters["residuals"] += 1
             out.append(Stamped(TOPIC_RESIDUALS, stamp_ns, tuple(rn), tuple(rv)))
@@ -698,6 +707,8 @@ class TwinRuntime:
                     det.mean -= (y1[ch] - y0[ch]) / ref
         sch.start_ramp(self.model, stamp, a0, f)
         pause = stamp + sch.ramp_ns + int(self.config.settle_time * NS_PER_S)
+        if self.monitor is not None:  # the reference was the old twin's: learn it again
+            self.monitor.schedule_relearn(pause / NS_PER_S, f"new factors from {info.source}")
         self.clock.pause_until(pause, f"new correction factors from {info.source}")
         out.append(self.correction_message(stamp))
 
@@ -707,6 +718,15 @@ class TwinRuntime:
         return Stamped(TOPIC_CORRECTION, int(stamp_ns if stamp_ns is not None else
                                              self.clock.last_ns), FACTOR_NAMES,
                        tuple(float(x) for x in f.to_array()))
+
+    def use_reference(self, model: Any = None, cfg: Any = None) -> Any:
+        """Judge residuals against a reference (:mod:`gt_twin.twin.reference_monitor`):
+        ``model`` a ReferenceModel, or None to learn one on the first window."""
+        from gt_twin.twin.reference_monitor import ReferenceMonitor
+
+        self.monitor = ReferenceMonitor(self.channels, model, cfg)
+        self.detectors = dict(self.monitor.views)
+        return self.monitor
 
     def set_detector_config(self, cfg: DetectorConfig) -> None:
         """New thresholds for all detectors (learned noise levels are kept)."""
@@ -725,6 +745,8 @@ class TwinRuntime:
         stamp = self.clock.last_ns if self.clock.trimmed else None
         for ch in self.channels:
             out.append(channel_status(self, ch, stamp))
+        if self.monitor is not None:
+            out.append(unit_status(self, stamp))
         out.append(calibration_status(self, now_s))
         self.health.mark()
         return out

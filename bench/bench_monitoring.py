@@ -1,0 +1,203 @@
+"""Monitoring benchmark: false alarms per healthy day and detection delays on variant plants.
+
+    PYTHONPATH=. nice -n 10 .venv/bin/python bench/bench_monitoring.py [--units 5]
+        [--days-per-unit 6] [--effect-units 3] [--effect-hours 3] [--workers 2]
+        [--out monitoring_bench.json]
+
+Plants that are not the twin: ``gt_twin.variant`` units (``Variant.draw(unit)``), simulated
+at 1 Hz (control and recording; ``--control-hz 10`` for the 10 Hz loop, ~6x slower).
+Per unit: ``--ref-days`` healthy reference days (profile ``daily``, ``--ref-hours`` each)
+-> the twin (default factors, grid mode, ICV, dstep ``--dstep``) replayed on them by
+``gt_twin.gap.twin.run_twin`` -> the reference (``reference_monitor.learn_model``; with two
+or more reference days the discrepancy's variance is calibrated leave-one-day-out and the
+day-to-day offset is measured). Then healthy test days of the same unit (profiles cycled,
+fresh seeds; the day's mean ambient within ``--season-k`` of the reference's: a reference
+of the same season) and, on the first ``--effect-units`` units, one case per library
+effect at the small end of its blind range (start after ``--effect-start-h``). The
+detectors (EWMA, CUSUM per channel with the Sidak correction; MEWMA for the unit) run on
+the 5 s blocks as the twin runtime's monitor does (``run_blocks``).
+
+Prints one JSON object: healthy days, false alarms per day per unit (WARN and ERROR raises;
+for the per-channel methods a unit alarm is the first channel to raise while none is in
+alarm), and per effect the detection delays (minutes from the start to the first WARN;
+median and 90th percentile over the cases, non-detections counted as beyond the case).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from gt_twin.gap.data import from_series  # noqa: E402
+from gt_twin.gap.twin import TwinSpec, at_measurements, run_twin, widened  # noqa: E402
+from gt_twin.model.correction import CorrectionFactors  # noqa: E402
+from gt_twin.model.engine import Engine  # noqa: E402
+from gt_twin.twin import reference_monitor as RM  # noqa: E402
+from gt_twin.variant import EFFECTS, Variant, VariantPlant, make_effect  # noqa: E402
+from gt_twin.variant.profiles import make_profile  # noqa: E402
+
+PROFILES = ("daily", "mixed", "load_steps", "load_ramp", "daily", "steady")
+METHODS = ("ewma", "cusum", "mewma")
+SETTLE_S = 60.0  # s after the twin's first trim not used
+
+
+def _day_seed(unit: int, k: int, t0_ref: float, season_k: float, profile: str) -> int:
+    """The first seed from unit*1000 + 100 + 10 k whose mean ambient is within season_k."""
+    s = unit * 1000 + 100 + 10 * k
+    while True:
+        p = make_profile(profile, 3600.0, s, 60.0)
+        if abs(float(np.mean(p.T0)) - t0_ref) <= season_k:
+            return s
+        s += 1
+
+
+def _simulate(unit: int, profile: str, seconds: float, seed: int, args, effects=()):
+    run = VariantPlant(Variant.draw(unit), profile, seconds, seed=seed, rate_hz=args.rate,
+                       control_hz=args.control_hz, effects=list(effects)).run()
+    return from_series(run.inputs, run.measurements, Engine(), mode="grid")
+
+
+def _levels(model, bag, spec, cfg):
+    R, ok = RM.twin_residuals(bag, spec, run_twin, at_measurements)
+    rows = ok & (bag.ty >= bag.ty[0] + SETTLE_S)
+    X, Y, tb = RM.block_features(bag, bag.ty[rows], R[rows], model.discrepancy)
+    out = RM.run_blocks(model, X, Y, tb, cfg)
+    unit = {"ewma": out["ewma"].max(axis=1), "cusum": out["cusum"].max(axis=1),
+            "mewma": out["mewma"]}
+    return tb, unit, out
+
+
+def _raises(level: np.ndarray, at: int) -> int:
+    x = level >= at
+    return int(np.sum(x[1:] & ~x[:-1]) + (1 if x.size and x[0] else 0))
+
+
+def run_unit(unit: int, args) -> dict:
+    wall0 = time.perf_counter()
+    eng = Engine()
+    cfg = RM.MonitorConfig()
+    ref_seed = unit * 1000 + 1
+    ref = _simulate(unit, "daily", args.ref_hours * 3600.0, ref_seed, args)
+    t0_ref = float(np.mean(ref.U[:, 0]))
+    spec = TwinSpec(widened(eng), CorrectionFactors(), dstep=args.dstep, mode="grid")
+    refs = [ref] + [_simulate(unit, "daily", args.ref_hours * 3600.0,
+                              _day_seed(unit, 90 + j, t0_ref, args.season_k, "daily"), args)
+                    for j in range(args.ref_days - 1)]
+    triples = []
+    for b in refs:
+        R, ok = RM.twin_residuals(b, spec, run_twin, at_measurements)
+        triples.append((b, R, ok & (b.ty >= b.ty[0] + SETTLE_S)))
+    model = RM.learn_model(triples, refs[0].channels,
+                           source=f"unit {unit}: {args.ref_days} reference days")
+    days = []
+    for k in range(args.days_per_unit):
+        prof = PROFILES[k % len(PROFILES)]
+        seed = _day_seed(unit, k, t0_ref, args.season_k, prof)
+        bag = _simulate(unit, prof, args.day_hours * 3600.0, seed, args)
+        tb, lv, _ = _levels(model, bag, spec, cfg)
+        hours = (tb[-1] - tb[0] + RM.BLOCK_S) / 3600.0 if tb.size else 0.0
+        days.append({"profile": prof, "seed": seed, "hours": hours,
+                     "T0_mean_K": float(np.mean(bag.U[:, 0])),
+                     **{f"{m}_{lvl}": _raises(lv[m], i) for m in METHODS
+                        for lvl, i in (("warn", 1), ("error", 2))}})
+    cases = []
+    if unit < args.first_unit + args.effect_units:
+        dur = args.effect_hours * 3600.0
+        start = args.effect_start_h * 3600.0
+        for name, d in EFFECTS.items():
+            if not d.in_library:
+                continue
+            seed = _day_seed(unit, 50 + len(cases), t0_ref, args.season_k, "daily")
+            eff = make_effect(name, d.magnitude_range[0], start, dur, seed=seed)
+            prof = "daily"
+            bag = _simulate(unit, prof, dur, seed, args, [eff])
+            tb, lv, _ = _levels(model, bag, spec, cfg)
+            delay = {}
+            for m in METHODS:
+                hit = np.flatnonzero((lv[m] >= 1) & (tb >= start))
+                pre = int(np.sum((lv[m] >= 1) & (tb < start)))
+                delay[m] = float((tb[hit[0]] - start) / 60.0) if hit.size else None
+                delay[f"{m}_alarm_blocks_before_start"] = pre
+            cases.append({"effect": name, "magnitude": d.magnitude_range[0], "unit": d.unit,
+                          "shape": d.shape, "seed": seed, "delay_min": delay,
+                          "case_min_after_start": (dur - start) / 60.0})
+    return {"unit": unit, "reference": model.summary(), "days": days, "cases": cases,
+            "wall_s": time.perf_counter() - wall0}
+
+
+def _pct(x: list[float], q: float) -> float | None:
+    return float(np.percentile(x, q)) if x else None
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--units", type=int, default=5)
+    ap.add_argument("--first-unit", type=int, default=1)
+    ap.add_argument("--days-per-unit", type=int, default=6)
+    ap.add_argument("--day-hours", type=float, default=24.0)
+    ap.add_argument("--ref-hours", type=float, default=12.0)
+    ap.add_argument("--ref-days", type=int, default=2)
+    ap.add_argument("--effect-units", type=int, default=3)
+    ap.add_argument("--effect-hours", type=float, default=3.0)
+    ap.add_argument("--effect-start-h", type=float, default=1.0)
+    ap.add_argument("--season-k", type=float, default=4.0)
+    ap.add_argument("--rate", type=float, default=1.0)
+    ap.add_argument("--control-hz", type=float, default=1.0)
+    ap.add_argument("--dstep", type=float, default=0.1)
+    ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument("--out", default=None)
+    args = ap.parse_args()
+    wall0 = time.perf_counter()
+    units = list(range(args.first_unit, args.first_unit + args.units))
+    if args.workers > 1:
+        with ProcessPoolExecutor(args.workers) as ex:
+            res = list(ex.map(run_unit, units, [args] * len(units)))
+    else:
+        res = [run_unit(u, args) for u in units]
+    days = [d for r in res for d in r["days"]]
+    n_days = sum(d["hours"] for d in days) / 24.0
+    fa = {f"{m}_{lvl}": sum(d[f"{m}_{lvl}"] for d in days) / n_days if n_days else None
+          for m in METHODS for lvl in ("warn", "error")}
+    per_effect: dict = {}
+    for r in res:
+        for c in r["cases"]:
+            e = per_effect.setdefault(c["effect"], {"magnitude": c["magnitude"],
+                                                    "unit": c["unit"], "cases": 0,
+                                                    **{m: [] for m in METHODS}})
+            e["cases"] += 1
+            for m in METHODS:
+                v = c["delay_min"][m]
+                e[m].append(v if v is not None else math.inf)
+    delays = {}
+    for name, e in per_effect.items():
+        delays[name] = {"magnitude": e["magnitude"], "unit": e["unit"], "cases": e["cases"]}
+        for m in METHODS:
+            x = e[m]
+            delays[name][m] = {"median_min": _pct(x, 50), "p90_min": _pct(x, 90),
+                               "detected": int(sum(math.isfinite(v) for v in x))}
+    cfg = RM.MonitorConfig()
+    out = {"healthy_days": n_days, "units": units, "false_alarms_per_day_per_unit": fa,
+           "target": {"arl_warn_days": cfg.arl_warn_days,
+                      "arl_error_days": cfg.arl_error_days},
+           "thresholds": RM.thresholds(cfg, 5).as_dict(),
+           "detection_delay": delays, "args": vars(args),
+           "wall_s": time.perf_counter() - wall0, "per_unit": res}
+    text = json.dumps(out, indent=1, default=lambda o: None if isinstance(o, float) and
+                      not math.isfinite(o) else str(o))
+    if args.out:
+        Path(args.out).write_text(text)
+    print(json.dumps({k: v for k, v in out.items() if k != "per_unit"}, indent=1,
+                     default=str))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,943 @@
+"""Reference-based fault warning: residuals judged against "the reference at this operating
+point", thresholds from a target false-alarm rate (docs/monitoring.md).
+
+A **reference** is a healthy period of the unit replayed through the twin (its calibration).
+On it, per compared channel, the reference discrepancy model of
+:mod:`gt_twin.gap.discrepancy` (Bayesian ridge on operating-point features, held-out
+calibrated predictive variance; reused as it is) is learned on ``BLOCK_S`` = 5 s block
+means of the residual. On-line, every 5 s block mean ybar_k of the residual gives
+
+    u_k = (ybar_k - M(x_k)) / sqrt(V(x_k) + c^2 s^2)        (standardised, ~unit variance)
+    z_k = (u_k - phi u_{k-1}) / sqrt(1 - phi^2)             (AR(1) prewhitening)
+
+with M, V the discrepancy's mean and calibrated variance at the block's operating point x_k
+and phi the lag-1 autocorrelation of u on the reference (the correlated-noise model of the
+block residual: the slow propagated input noise and the structure the basis misses;
+Montgomery, *Introduction to Statistical Quality Control*, ch. 10, residual charts of an
+AR fit). A block after a pause (settling, a gap) starts the AR(1) memory again.
+
+Detectors on z (all three run; ``method`` picks the one that sets the channel levels):
+
+- **EWMA** per channel (Roberts 1959): E_k = (1 - lam) E_{k-1} + lam z_k, alarm at
+  |E_k| > L sqrt(lam / (2 - lam)); its in-control ARL from the Markov-chain approximation of
+  Brook & Evans (1972) as used by Lucas & Saccucci (1990, *Technometrics* 32:1).
+- **CUSUM** per channel, two-sided (Page 1954), reference k, decision interval h; ARL from
+  Siegmund's approximation (Siegmund 1985, *Sequential Analysis*): one side
+  ARL = (exp(2 k b) - 2 k b - 1) / (2 k^2), b = h + 1.166; two sides 1/ARL = 2/ARL+.
+- **MEWMA** on the vector of z across channels (Lowry, Woodall, Champ & Rigdon 1992,
+  *Technometrics* 34:46), decorrelated by the reference's correlation matrix of z:
+  T^2 = E' S^-1 E, S = lam / (2 - lam) R; ARL from the one-dimensional Markov chain of
+  Runger & Prabhu (1996, *JASA* 91:1701) on ||E||^2 (non-central chi-square transitions).
+
+**Thresholds from ARL0.** ``arl_warn_days`` / ``arl_error_days`` are the in-control average
+run lengths wanted *for the unit* (days of healthy running per false WARN / ERROR). The
+per-channel detectors share that rate with Sidak's correction over the C channels
+(per-block false-alarm probability 1 - (1 - 1/ARL_unit)^(1/C)); the MEWMA is one statistic
+for the unit and takes ARL_unit itself. The thresholds are solved from the ARL formulas
+above by bisection; a test checks the formulas against Monte-Carlo at shorter ARLs.
+
+Without a reference the monitor learns one from the first ``learn_s`` seconds of residuals
+(after settling) as the twin did before, but with the same model (it then extrapolates
+widely: the predictive variance grows outside that window's operating range).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+from gt_twin.gap import discrepancy as DM
+from gt_twin.gap.data import BagData
+from gt_twin.twin.monitoring import ERROR, LEVEL_NAMES, OK, WARN
+
+BLOCK_S = DM.BLOCK_S  # s, block means (the discrepancy model's own block length)
+HISTORY_S = max(DM.DELAYS_S) + 2.0 * DM.INPUT_SMOOTH_S + BLOCK_S  # inputs kept for features
+SECONDS_PER_DAY = 86400.0
+ARL_CAP = 1e13  # blocks; the chains lose precision beyond (~1.5 million years of 5 s)
+PHI_MAX = 0.95
+CUSUM_K_OFFSETS = 4.0  # CUSUM reference value at least this many day-to-day offset sds
+# engineering units of an alarm's size: (unit, factor on residual x measured value SI)
+ENG_UNITS = {"T3": ("K", 1.0), "T7": ("K", 1.0), "P3": ("kPa", 1e-3), "P7": ("kPa", 1e-3),
+             "Ngen": ("MW", 1e-6), "n": ("rpm", 30.0 / math.pi)}
+
+
+# ------------------------------------------------------------------ ARL formulas
+def _phi(x: np.ndarray) -> np.ndarray:
+    from scipy.special import ndtr
+
+    return ndtr(x)
+
+
+def ewma_arl(L: float, lam: float, m: int = 151, shift: float = 0.0) -> float:
+    """ARL (blocks) of a two-sided EWMA of N(shift, 1) with limit L asymptotic sd
+    (Brook & Evans 1972 Markov chain, ``m`` states; Lucas & Saccucci 1990)."""
+    h = L * math.sqrt(lam / (2.0 - lam))
+    w = 2.0 * h / m
+    c = -h + w * (np.arange(m) + 0.5)
+    lo = (c[None, :] - w / 2 - (1 - lam) * c[:, None]) / lam - shift
+    hi = (c[None, :] + w / 2 - (1 - lam) * c[:, None]) / lam - shift
+    P = _phi(hi) - _phi(lo)
+    with np.errstate(all="ignore"):
+        arl = float(np.linalg.solve(np.eye(m) - P, np.ones(m))[m // 2])
+    return arl if math.isfinite(arl) and 0.0 < arl < ARL_CAP else ARL_CAP
+
+
+def cusum_arl(h: float, k: float, shift: float = 0.0) -> float:
+    """ARL (blocks) of a two-sided CUSUM of N(shift, 1): Siegmund's approximation per side,
+    ARL = (exp(-2 D b) + 2 D b - 1) / (2 D^2), D = +-shift - k, b = h + 1.166."""
+    b = h + 1.166
+
+    def side(d: float) -> float:
+        if abs(d) < 1e-9:
+            return b * b
+        x = -2.0 * d * b
+        return (math.exp(min(x, 700.0)) - x - 1.0) / (2.0 * d * d)
+
+    return min(1.0 / (1.0 / side(shift - k) + 1.0 / side(-shift - k)), ARL_CAP)
+
+
+_GH_X, _GH_W = np.polynomial.hermite_e.hermegauss(9)  # nodes / weights for N(0, 1)
+_GH_W = _GH_W / _GH_W.sum()
+
+
+def offset_arl(arl: Any, sd: float) -> float:
+    """The false-alarm ARL over days whose offset is N(0, sd^2) (in whitened units): the
+    harmonic mean of arl(shift) over the offset (Gauss-Hermite, 9 nodes)."""
+    if sd <= 0.0:
+        return float(arl(0.0))
+    rate = sum(w / max(arl(sd * x), 1.0) for x, w in zip(_GH_X, _GH_W, strict=True))
+    return 1.0 / rate
+
+
+def mewma_arl(H: float, lam: float, p: int, m: int = 120) -> float:
+    """In-control ARL (blocks) of a MEWMA of p independent N(0, 1), signal at T^2 > H
+    (T^2 = ||E||^2 (2 - lam) / lam): Runger & Prabhu (1996) chain on ||E||^2 / lam^2."""
+    from scipy.stats import ncx2
+
+    U = H * lam / (2.0 - lam) / lam ** 2  # limit on ||E||^2 / lam^2
+    edges = np.linspace(0.0, U, m + 1)
+    mid = 0.5 * (edges[1:] + edges[:-1])
+    nc = ((1.0 - lam) ** 2) * mid  # non-centrality of ||E_k||^2 / lam^2 given state i
+    F = ncx2.cdf(edges[None, :], p, np.maximum(nc[:, None], 1e-12))
+    P = np.diff(F, axis=1)
+    with np.errstate(all="ignore"):
+        arl = float(np.linalg.solve(np.eye(m) - P, np.ones(m))[0])
+    return arl if math.isfinite(arl) and 0.0 < arl < ARL_CAP else ARL_CAP
+
+
+def solve_threshold(arl_target: float, arl: Any, lo: float, hi: float) -> float:
+    """The threshold x in [lo, hi] with arl(x) = arl_target (ARL increasing in x)."""
+    a, b = lo, hi
+    la = math.log(arl_target)
+    for _ in range(60):
+        mid = 0.5 * (a + b)
+        if math.log(max(arl(mid), 1e-300)) < la:
+            a = mid
+        else:
+            b = mid
+        if b - a < 1e-4 * max(1.0, mid):
+            break
+    return 0.5 * (a + b)
+
+
+def channel_arl(arl_unit: float, channels: int) -> float:
+    """Per-channel ARL giving the unit ``arl_unit`` over ``channels`` detectors (Sidak)."""
+    p = 1.0 - (1.0 - 1.0 / arl_unit) ** (1.0 / channels)
+    return 1.0 / p
+
+
+# ------------------------------------------------------------------ config
+@dataclass(frozen=True)
+class MonitorConfig:
+    """Settings of the reference monitor (days of healthy running per false alarm)."""
+
+    method: str = "ewma"  # which detector sets the channel levels: ewma | cusum | mewma
+    arl_warn_days: float = 20.0  # unit in-control ARL of a WARN, days
+    arl_error_days: float = 200.0  # unit in-control ARL of an ERROR, days
+    ewma_lambda: float = 0.05  # per block of BLOCK_S
+    cusum_k: float = 0.5  # reference value, in whitened sd
+    mewma_lambda: float = 0.05
+    clear_blocks: int = 12  # hysteresis: below clear_fraction of the threshold this long
+    clear_fraction: float = 0.5
+    learn_s: float = 600.0  # no reference: learn on the first learn_s s after settling
+    relearn_s: float = 1800.0  # window a re-learn uses (the last relearn_s s)
+    history_events: int = 100  # alarm history kept
+
+    def __post_init__(self) -> None:
+        if self.method not in ("ewma", "cusum", "mewma"):
+            raise ValueError(f"monitor method {self.method!r}: use ewma, cusum or mewma")
+        if not 0.0 < self.arl_warn_days < self.arl_error_days:
+            raise ValueError("need 0 < arl_warn_days < arl_error_days")
+        for k in ("ewma_lambda", "mewma_lambda"):
+            if not 0.0 < getattr(self, k) <= 1.0:
+                raise ValueError(f"{k} must be in (0, 1]")
+        if self.learn_s < DM.MIN_BLOCKS * BLOCK_S or self.relearn_s < DM.MIN_BLOCKS * BLOCK_S:
+            raise ValueError(f"learn_s and relearn_s must be >= {DM.MIN_BLOCKS * BLOCK_S:g} s")
+
+
+@dataclass(frozen=True)
+class Thresholds:
+    """Thresholds of the three detectors for WARN and ERROR, from the config's ARL0s."""
+
+    ewma: tuple[float, float]  # L (asymptotic sd of the EWMA)
+    cusum_k: float  # reference value (whitened sd): max(cusum_k, CUSUM_K_OFFSETS x offset sd)
+    cusum: tuple[float, float]  # h (whitened sd)
+    mewma: tuple[float, float]  # H (T^2)
+    arl_channel_blocks: tuple[float, float]
+    arl_unit_blocks: tuple[float, float]
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+_THRESHOLD_CACHE: dict[tuple[Any, ...], Thresholds] = {}
+
+
+def thresholds(cfg: MonitorConfig, channels: int, offset_sd: float = 0.0) -> Thresholds:
+    """Solve the thresholds for the config (cached); ``offset_sd``: sd of a channel's
+    day-to-day offset in whitened units (EWMA and CUSUM thresholds then hold the ARL0
+    averaged over such offsets, :func:`offset_arl`)."""
+    offset_sd = round(float(offset_sd), 2)
+    key = (cfg.arl_warn_days, cfg.arl_error_days, cfg.ewma_lambda, cfg.cusum_k,
+           cfg.mewma_lambda, channels, offset_sd)
+    if key in _THRESHOLD_CACHE:
+        return _THRESHOLD_CACHE[key]
+    per_day = SECONDS_PER_DAY / BLOCK_S
+    unit = (cfg.arl_warn_days * per_day, cfg.arl_error_days * per_day)
+    chan = tuple(channel_arl(a, channels) for a in unit)
+    lam, sd = cfg.ewma_lambda, offset_sd
+    k = max(cfg.cusum_k, CUSUM_K_OFFSETS * sd)
+    ew = tuple(solve_threshold(a, lambda x: offset_arl(
+        lambda d: ewma_arl(x, lam, 101, d), sd), 1.0, 60.0) for a in chan)
+    cu = tuple(solve_threshold(a, lambda x: offset_arl(
+        lambda d: cusum_arl(x, k, d), sd), 0.5, 2000.0) for a in chan)
+    me = tuple(solve_threshold(a, lambda x: mewma_arl(x, cfg.mewma_lambda, channels),
+                               1.0, 120.0) for a in unit)
+    t = Thresholds(ewma=ew, cusum_k=k, cusum=cu, mewma=me, arl_channel_blocks=chan,  # type: ignore[arg-type]
+                   arl_unit_blocks=unit)
+    _THRESHOLD_CACHE[key] = t
+    return t
+
+
+# ------------------------------------------------------------------ the reference model
+@dataclass
+class ReferenceModel:
+    """What healthy looks like: discrepancy (mean, variance), AR(1) and correlation of z."""
+
+    channels: tuple[str, ...]
+    discrepancy: DM.Discrepancy
+    phi: np.ndarray  # (C,) lag-1 coefficient of the standardised block residual u
+    noise_var: np.ndarray  # (C,) c^2 s^2 of each channel's discrepancy (block variance)
+    corr: np.ndarray  # (C, C) correlation of the whitened z on the reference
+    blocks: int
+    source: str = ""
+    z_sd: dict[str, float] = field(default_factory=dict)  # sd of z on the reference
+    offset_sd: np.ndarray | None = None  # (C,) day-to-day offset of z (leave-one-out)
+
+    def standardise(self, X: np.ndarray, Y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Block features X (K, p) and residual block means Y (K, C) -> (u, e)."""
+        M, V = self.discrepancy.predict(X)
+        e = Y - M
+        return e / np.sqrt(V + self.noise_var[None, :]), e
+
+    def summary(self) -> dict[str, Any]:
+        return {"source": self.source, "blocks": self.blocks, "block_s": BLOCK_S,
+                "phi": dict(zip(self.channels, np.round(self.phi, 4).tolist(), strict=True)),
+                "z_sd_on_reference": self.z_sd,
+                "offset_sd": (dict(zip(self.channels, np.round(self.offset_sd, 3).tolist(),
+                                       strict=True)) if self.offset_sd is not None else None),
+                "discrepancy": self.discrepancy.summary()}
+
+
+def block_features(bag: BagData, t: np.ndarray, R: np.ndarray, disc: DM.Discrepancy | None
+                   = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Block means (``BLOCK_S``) of the features and of the residuals R (N, C) at rows t.
+
+    Returns (X (K, p) with the discrepancy's features, Y (K, C), block times (K,)). With
+    ``disc`` None all features (T0 included) are returned, as :func:`DM.learn` makes them.
+    """
+    X, _ = DM.design(DM.operating_point(bag, t), True if disc is None else disc.use_t0)
+    Xb, tb = DM.block_means(t, np.column_stack([X, R]))
+    p = X.shape[1]
+    return Xb[:, :p], Xb[:, p:], tb
+
+
+def _ar1_z(u: np.ndarray, tb: np.ndarray, phi: np.ndarray) -> np.ndarray:
+    """z of the block series u (K, C) at block times tb (restart after a gap)."""
+    z = np.empty_like(u)
+    prev = None
+    tp = -math.inf
+    s = np.sqrt(1.0 - phi ** 2)
+    for k in range(u.shape[0]):
+        if prev is None or tb[k] - tp > 2.0 * BLOCK_S:
+            z[k] = u[k]
+        else:
+            z[k] = (u[k] - phi * prev) / s
+        prev, tp = u[k], tb[k]
+    return z
+
+
+def learn_model(refs: Sequence[tuple[BagData, np.ndarray, np.ndarray]],
+                channels: Sequence[str], source: str = "") -> ReferenceModel:
+    """Learn the reference from healthy (bag, residuals R (N, C), rows used) triples.
+
+    Raises ValueError (one line) when the reference is too short."""
+    disc = DM.learn(refs, channels)
+
+    def u_of(d: DM.Discrepancy, ref: tuple[BagData, np.ndarray, np.ndarray]
+             ) -> tuple[np.ndarray, np.ndarray]:
+        bag, R, rows = ref
+        use = rows & np.all(np.isfinite(R), axis=1)
+        X, Y, tb = block_features(bag, bag.ty[use], R[use], d)
+        nv_ = np.array([d.models[c].c2 * d.models[c].fit.s2 for c in channels])
+        M, V = d.predict(X)
+        return (Y - M) / np.sqrt(V + nv_[None, :]), tb
+
+    us, tbs = [], []
+    for ref in refs:
+        u, tb = u_of(disc, ref)
+        us.append(u)
+        tbs.append(tb)
+    nv = np.array([disc.models[c].c2 * disc.models[c].fit.s2 for c in channels])
+    num = np.zeros(len(channels))
+    den = np.zeros(len(channels))
+    for u, tb in zip(us, tbs, strict=True):
+        ok = np.diff(tb) <= 2.0 * BLOCK_S
+        a, b = u[:-1][ok], u[1:][ok]
+        a = a - u.mean(axis=0)
+        b = b - u.mean(axis=0)
+        num += np.sum(a * b, axis=0)
+        den += np.sum(a * a, axis=0)
+    phi = np.clip(np.where(den > 0, num / np.maximum(den, 1e-300), 0.0), 0.0, PHI_MAX)
+    Z = np.vstack([_ar1_z(u, tb, phi) for u, tb in zip(us, tbs, strict=True)])
+    C = np.corrcoef(Z, rowvar=False) if Z.shape[0] > 2 else np.eye(len(channels))
+    C = np.where(np.isfinite(C), C, 0.0)
+    np.fill_diagonal(C, 1.0)
+    z_sd = {c: float(np.std(Z[:, j])) for j, c in enumerate(channels)}
+    # day-to-day offset: each reference predicted by a model of the others (mean z);
+    # a single reference: each half by the other
+    offs = []
+    parts = list(refs)
+    if len(parts) == 1:  # one reference: its two halves stand for two periods
+        bag, R, rows = parts[0]
+        t = bag.ty
+        mid = 0.5 * (t[rows].min() + t[rows].max()) if rows.any() else 0.0
+        parts = [(bag, R, rows & (t < mid)), (bag, R, rows & (t >= mid))]
+    if len(parts) >= 2:
+        for g in range(len(parts)):
+            try:
+                d = DM.learn([r for i, r in enumerate(parts) if i != g], channels)
+            except ValueError:
+                continue
+            u, tb = u_of(d, parts[g])
+            offs.append(np.mean(_ar1_z(u, tb, phi), axis=0))
+    offset_sd = np.sqrt(np.mean(np.square(offs), axis=0)) if offs else np.zeros(len(channels))
+    return ReferenceModel(channels=tuple(channels), discrepancy=disc, phi=phi, noise_var=nv,
+                          corr=C, blocks=int(Z.shape[0]), source=source, z_sd=z_sd,
+                          offset_sd=offset_sd)
+
+
+# ------------------------------------------------------------------ detectors on z
+class _Hyst:
+    """Level with hysteresis: raised at once, lowered after ``n`` blocks below ``frac``."""
+
+    def __init__(self, n: int, frac: float) -> None:
+        self.level, self.below, self.n, self.frac = OK, 0, n, frac
+
+    def update(self, score: float, warn: float, err: float) -> int:
+        raised = ERROR if score >= err else WARN if score >= warn else OK
+        if raised > self.level:
+            self.level, self.below = raised, 0
+        elif raised < self.level:
+            thr = err if self.level == ERROR else warn
+            if score < self.frac * thr:
+                self.below += 1
+                if self.below >= self.n:
+                    self.level, self.below = raised, 0
+            else:
+                self.below = 0
+        else:
+            self.below = 0
+        return self.level
+
+
+class BlockDetectors:
+    """EWMA, CUSUM per channel and MEWMA across channels on whitened blocks z (C,)."""
+
+    def __init__(self, channels: Sequence[str], corr: np.ndarray, cfg: MonitorConfig,
+                 offset_sd: np.ndarray | None = None) -> None:
+        self.channels = tuple(channels)
+        self.cfg = cfg
+        C = len(self.channels)
+        self.thr = thresholds(cfg, C)
+        sd = np.zeros(C) if offset_sd is None else np.asarray(offset_sd, dtype=float)
+        self.thr_ch = [thresholds(cfg, C, float(x)) for x in sd]  # per channel
+        w, Q = np.linalg.eigh(0.5 * (corr + corr.T))
+        self.decor = Q @ np.diag(1.0 / np.sqrt(np.maximum(w, 1e-3))) @ Q.T  # R^-1/2
+        self.reset()
+
+    def reset(self) -> None:
+        C = len(self.channels)
+        cfg = self.cfg
+        self.ewma = np.zeros(C)
+        self.cp = np.zeros(C)
+        self.cm = np.zeros(C)
+        self.mw = np.zeros(C)
+        self.size = np.zeros(C)  # EWMA of the unwhitened block residual beyond the reference
+        self.hyst = {m: [_Hyst(cfg.clear_blocks, cfg.clear_fraction) for _ in range(C)]
+                     for m in ("ewma", "cusum")}
+        self.unit_hyst = _Hyst(cfg.clear_blocks, cfg.clear_fraction)
+        self.scores: dict[str, np.ndarray] = {"ewma": np.zeros(C), "cusum": np.zeros(C)}
+        self.t2 = 0.0
+
+    def update(self, z: np.ndarray, e: np.ndarray) -> dict[str, Any]:
+        """One block; returns the levels per method (channel arrays) and the MEWMA level."""
+        cfg, thr = self.cfg, self.thr
+        lam = cfg.ewma_lambda
+        z = np.where(np.isfinite(z), z, 0.0)
+        self.ewma = (1.0 - lam) * self.ewma + lam * z
+        self.size = (1.0 - lam) * self.size + lam * np.where(np.isfinite(e), e, 0.0)
+        se = math.sqrt(lam / (2.0 - lam))
+        ew = np.abs(self.ewma) / se
+        k = np.array([t.cusum_k for t in self.thr_ch])
+        cap = np.array([1.5 * t.cusum[1] for t in self.thr_ch])
+        self.cp = np.minimum(np.maximum(0.0, self.cp + z - k), cap)
+        self.cm = np.minimum(np.maximum(0.0, self.cm - z - k), cap)
+        cu = np.maximum(self.cp, self.cm)
+        lm = cfg.mewma_lambda
+        self.mw = (1.0 - lm) * self.mw + lm * (self.decor @ z)
+        self.t2 = float(self.mw @ self.mw) * (2.0 - lm) / lm
+        self.scores = {"ewma": ew, "cusum": cu}
+        lv = {"ewma": np.array([h.update(float(s), *t.ewma) for h, s, t in
+                                zip(self.hyst["ewma"], ew, self.thr_ch, strict=True)]),
+              "cusum": np.array([h.update(float(s), *t.cusum) for h, s, t in
+                                 zip(self.hyst["cusum"], cu, self.thr_ch, strict=True)])}
+        unit = self.unit_hyst.update(min(self.t2, 1.5 * thr.mewma[1]), *thr.mewma)
+        return {"ewma": lv["ewma"], "cusum": lv["cusum"], "mewma": unit}
+
+    def mewma_contributions(self) -> np.ndarray:
+        """Share of T^2 per channel (of the decorrelated EWMA vector; for naming channels)."""
+        v = self.mw ** 2
+        s = float(v.sum())
+        return v / s if s > 0 else v
+
+
+def run_blocks(model: ReferenceModel, X: np.ndarray, Y: np.ndarray, tb: np.ndarray,
+               cfg: MonitorConfig) -> dict[str, np.ndarray]:
+    """Batch: levels of every method at each block (K, C) (mewma (K,)), and z (K, C)."""
+    u, e = model.standardise(X, Y)
+    z = _ar1_z(u, tb, model.phi)
+    det = BlockDetectors(model.channels, model.corr, cfg, model.offset_sd)
+    K, C = u.shape
+    out = {"ewma": np.zeros((K, C), dtype=np.int8), "cusum": np.zeros((K, C), dtype=np.int8),
+           "mewma": np.zeros(K, dtype=np.int8), "z": z}
+    tp = -math.inf
+    for k in range(K):
+        if tb[k] - tp > 2.0 * BLOCK_S and k:
+            det.reset()  # a pause: the statistics start again (as the runtime does)
+        r = det.update(z[k], e[k])
+        out["ewma"][k], out["cusum"][k], out["mewma"][k] = r["ewma"], r["cusum"], r["mewma"]
+        tp = tb[k]
+    return out
+
+
+# ------------------------------------------------------------------ alarms
+@dataclass
+class Alarm:
+    """One active alarm (a channel, or ``unit`` for the MEWMA)."""
+
+    source: str  # channel or "unit"
+    level: int
+    since_s: float  # s from the monitor's first residual
+    method: str
+    size: float = 0.0  # engineering units, beyond the reference
+    unit: str = ""
+    channels: tuple[str, ...] = ()
+
+    def text(self) -> str:
+        lv = LEVEL_NAMES[self.level]
+        if self.source == "unit":
+            return (f"{lv} unit (MEWMA) since {self.since_s:.0f} s, mostly "
+                    f"{', '.join(self.channels)}")
+        return (f"{lv} {self.source} {self.size:+.3g} {self.unit} beyond the reference "
+                f"since {self.since_s:.0f} s ({self.method})")
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"source": self.source, "level": LEVEL_NAMES[self.level],
+                "since_s": round(self.since_s, 3), "method": self.method,
+                "size": self.size, "unit": self.unit, "channels": list(self.channels),
+                "text": self.text()}
+
+
+class AlarmBook:
+    """Active alarms and their history (raised, escalated, cleared) for ``twin/alarms``."""
+
+    def __init__(self, keep: int = 100) -> None:
+        self.active: dict[str, Alarm] = {}
+        self.history: deque[dict[str, Any]] = deque(maxlen=keep)
+        self.version = 0  # bumped at every change (the node publishes on change)
+
+    def set(self, source: str, level: int, t_s: float, method: str, size: float = 0.0,
+            unit: str = "", channels: tuple[str, ...] = ()) -> None:
+        a = self.active.get(source)
+        if level <= OK:
+            if a is not None:
+                del self.active[source]
+                self.history.append({"event": "cleared", "t_s": round(t_s, 3),
+                                     **a.as_dict()})
+                self.version += 1
+            return
+        if a is None or level != a.level:
+            since = t_s if a is None else a.since_s
+            new = Alarm(source, level, since, method, size, unit, channels)
+            self.active[source] = new
+            self.history.append({"event": "raised" if a is None else "changed",
+                                 "t_s": round(t_s, 3), **new.as_dict()})
+            self.version += 1
+        else:
+            a.size, a.channels = size, channels
+
+    def in_alarm(self) -> bool:
+        return bool(self.active)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"active": [a.as_dict() for a in self.active.values()],
+                "history": list(self.history)}
+
+
+# ------------------------------------------------------------------ the on-line monitor
+class ChannelView:
+    """What the runtime and /diagnostics see of one channel (duck type of
+    :class:`~gt_twin.twin.monitoring.ResidualDetector`: ``level``, ``learning``, ...)."""
+
+    def __init__(self, monitor: ReferenceMonitor, ch: str) -> None:
+        self.m, self.ch = monitor, ch
+        self.mean = 0.0  # offset the runtime moves when new factors change the steady residual
+        self.level = OK
+
+    @property
+    def learning(self) -> bool:
+        return self.m.model is None
+
+    def reset(self, relearn: bool = False) -> None:
+        self.m.pause()
+
+    def update(self, r: float) -> int:  # the runtime feeds the monitor instead
+        return self.level
+
+    def describe(self) -> dict[str, str]:
+        return self.m.describe(self.ch)
+
+    def message(self) -> str:
+        return self.m.message(self.ch)
+
+
+class ReferenceMonitor:
+    """Streaming reference-based detectors of one twin (see the module docstring).
+
+    Feed :meth:`add_input` (stamp, T0 K, Ngen W, IGV rad) for every valid input sample and
+    :meth:`add_residual` (stamp, {channel: residual}, {channel: measured SI}) for every
+    answered measurement outside settling; read ``views`` (per channel), ``unit_level``,
+    ``alarms``. :meth:`relearn` takes the last ``relearn_s`` as the new reference.
+    """
+
+    def __init__(self, channels: Sequence[str], model: ReferenceModel | None = None,
+                 cfg: MonitorConfig | None = None) -> None:
+        self.channels = tuple(channels)
+        self.cfg = cfg or MonitorConfig()
+        if model is not None and tuple(model.channels) != self.channels:
+            raise ValueError(f"reference channels {model.channels} differ from the twin's "
+                             f"{self.channels} (another mode?)")
+        self.model: ReferenceModel | None = None
+        self.det: BlockDetectors | None = None
+        self.views = {c: ChannelView(self, c) for c in self.channels}
+        self.alarms = AlarmBook(self.cfg.history_events)
+        self.unit_level = OK
+        keep = max(self.cfg.learn_s, self.cfg.relearn_s) + HISTORY_S
+        self._inputs: deque[tuple[float, float, float, float]] = deque()
+        self._rows: deque[tuple[float, np.ndarray, np.ndarray]] = deque()  # t, r, measured
+        self._keep_s = keep
+        self._block: list[tuple[float, np.ndarray, np.ndarray]] = []
+        self._pending: list[list[tuple[float, np.ndarray, np.ndarray]]] = []
+        self._t0: float | None = None  # s, first residual (times are reported from it)
+        self._start_ns: int | None = None
+        self._last_row = -math.inf
+        self._u_prev: np.ndarray | None = None
+        self._alarm_blocks: deque[float] = deque()  # block end times with any alarm
+        self.blocks = 0
+        self.learned_at_s: float | None = None
+        self.source = "learning on the first window" if model is None else model.source
+        self.relearns = 0
+        self.last_relearn = ""
+        self._relearn_after: tuple[float, str] | None = None  # (plant s, why) pending
+        self.z = np.zeros(len(self.channels))
+        if model is not None:
+            self._use(model)
+
+    # -------------------------------------------------------------- set-up
+    def _use(self, model: ReferenceModel) -> None:
+        self.model = model
+        self.det = BlockDetectors(self.channels, model.corr, self.cfg, model.offset_sd)
+        self._u_prev = None
+        for v in self.views.values():
+            v.mean = 0.0
+
+    def set_origin(self, start_ns: int) -> None:
+        """Times in alarms count from this stamp (the replay's first plant stamp)."""
+        self._start_ns = int(start_ns)
+
+    def _t_rel(self, t: float) -> float:
+        if self._start_ns is not None:
+            return t - self._start_ns / 1e9
+        return t - (self._t0 if self._t0 is not None else t)
+
+    # -------------------------------------------------------------- feeding
+    def add_input(self, stamp_ns: int, T0: float, ngen: float, igv: float) -> None:
+        """One valid input sample (SI: K, W, rad)."""
+        t = stamp_ns / 1e9
+        if not (math.isfinite(T0) and math.isfinite(ngen) and math.isfinite(igv)):
+            return
+        if self._inputs and t <= self._inputs[-1][0]:
+            if t < self._inputs[-1][0] - 5.0:  # time went back (a bag loop): start again
+                self._inputs.clear()
+            else:
+                return
+        self._inputs.append((t, T0, ngen, igv))
+        while self._inputs and self._inputs[0][0] < t - self._keep_s:
+            self._inputs.popleft()
+        self._flush()
+
+    def add_residual(self, stamp_ns: int, residuals: Mapping[str, float] | Iterable[
+            tuple[str, float]], measured: Mapping[str, float]) -> None:
+        """One answered measurement's residuals (fractions) and measured values (SI)."""
+        t = stamp_ns / 1e9
+        rmap = dict(residuals)
+        r = np.array([rmap.get(c, math.nan) for c in self.channels], dtype=float)
+        y = np.array([measured.get(c, math.nan) for c in self.channels], dtype=float)
+        if not np.isfinite(r).any():
+            return
+        if self._t0 is None:
+            self._t0 = t
+        if t < self._last_row - 5.0:  # a bag loop: start the block series again
+            self.pause()
+            self._rows.clear()
+        if t - self._last_row > 2.0 * BLOCK_S:
+            self._close(gap=True)
+        if self._block and t >= self._block[0][0] + BLOCK_S:
+            self._close(gap=False)
+        self._block.append((t, r, y))
+        self._last_row = max(self._last_row, t)
+        self._flush()
+
+    def pause(self) -> None:
+        """The twin re-trimmed or settles: close the block, restart the AR(1) memory."""
+        self._close(gap=True)
+
+    def _close(self, gap: bool) -> None:
+        if self._block:
+            self._pending.append(self._block)
+            self._block = []
+        if gap:
+            self._pending.append([])  # a marker: the block after it starts AR(1) again
+
+    def _flush(self) -> None:
+        """Process closed blocks once the inputs reach past them (centred smoothing)."""
+        if not self._inputs:
+            return
+        newest = self._inputs[-1][0]
+        while self._pending:
+            blk = self._pending[0]
+            if blk and blk[-1][0] + 0.5 * DM.INPUT_SMOOTH_S > newest:
+                return
+            self._pending.pop(0)
+            if not blk:
+                self._u_prev = None
+                if self.det is not None:
+                    self.det.reset()
+                continue
+            self._process(blk)
+
+    def _input_bag(self) -> BagData:
+        A = np.array(self._inputs)
+        U = np.zeros((A.shape[0], 5))
+        U[:, 0], U[:, 3], U[:, 4] = A[:, 1], A[:, 2], A[:, 3]  # island order T0 P0 Wf Ngen IGV
+        return BagData(tu=A[:, 0], U=U, ty=A[:, 0], Y=np.zeros((A.shape[0], 5)),
+                       mode="island")
+
+    def _process(self, blk: list[tuple[float, np.ndarray, np.ndarray]]) -> None:
+        t = np.array([b[0] for b in blk])
+        R = np.vstack([b[1] for b in blk])
+        Ym = np.vstack([b[2] for b in blk])
+        for row in blk:
+            self._rows.append(row)
+        while self._rows and self._rows[0][0] < t[-1] - self._keep_s:
+            self._rows.popleft()
+        if self.model is None:
+            span = t[-1] - (self._rows[0][0] if self._rows else t[-1])
+            if span >= self.cfg.learn_s:
+                self._learn_window("first window", self.cfg.learn_s)
+            return
+        assert self.det is not None
+        bag = self._input_bag()
+        disc = self.model.discrepancy
+        X, _ = DM.design(DM.operating_point(bag, t), disc.use_t0)
+        with np.errstate(invalid="ignore"):
+            x = np.nanmean(X, axis=0)[None, :]
+            y = np.nanmean(R, axis=0)[None, :]
+            ymeas = np.nanmean(Ym, axis=0)
+        offs = np.array([self.views[c].mean for c in self.channels])
+        u, e = self.model.standardise(x, y - offs[None, :])
+        u, e = u[0], e[0]
+        if self._u_prev is None:
+            z = u
+        else:
+            phi = self.model.phi
+            z = (u - phi * self._u_prev) / np.sqrt(1.0 - phi ** 2)
+        self._u_prev = np.where(np.isfinite(u), u, 0.0)
+        self.z = z
+        res = self.det.update(z, e)
+        self.blocks += 1
+        method = self.cfg.method
+        lv = res["ewma"] if method in ("ewma", "mewma") else res["cusum"]
+        self.unit_level = int(res["mewma"])
+        t_s = self._t_rel(float(t[-1]))
+        any_alarm = False
+        for j, c in enumerate(self.channels):
+            level = int(lv[j])
+            self.views[c].level = level
+            unit, f = ENG_UNITS.get(c, ("", 1.0))
+            size = float(self.det.size[j] * ymeas[j] * f) if math.isfinite(ymeas[j]) else 0.0
+            self.alarms.set(c, level, t_s, "ewma" if method == "mewma" else method, size, unit)
+            any_alarm |= level >= WARN
+        share = self.det.mewma_contributions()
+        top = tuple(self.channels[j] for j in np.argsort(-share)[:2] if share[j] > 0.2)
+        self.alarms.set("unit", self.unit_level, t_s, "mewma", 0.0, "", top)
+        any_alarm |= self.unit_level >= WARN
+        if any_alarm:
+            self._alarm_blocks.append(float(t[-1]))
+        while self._alarm_blocks and self._alarm_blocks[0] < t[-1] - self._keep_s:
+            self._alarm_blocks.popleft()
+        pend = self._relearn_after
+        if pend is not None and t[-1] - pend[0] >= self.cfg.relearn_s:
+            done, _ = self.relearn(pend[1])
+            if done:  # refused (alarm in the window): tried again at the next block
+                self._relearn_after = None
+
+    def schedule_relearn(self, after_s: float, why: str) -> None:
+        """Re-learn once ``relearn_s`` s of clean residuals after plant time ``after_s`` (s)
+        are in (an accepted calibration, a water wash): the old reference no longer holds."""
+        self._relearn_after = (float(after_s), why)
+
+    # -------------------------------------------------------------- learning
+    def _window(self, seconds: float) -> tuple[BagData, np.ndarray, np.ndarray] | None:
+        if not self._rows or not self._inputs:
+            return None
+        t_end = self._rows[-1][0]
+        rows = [r for r in self._rows if r[0] >= t_end - seconds]
+        bag = self._input_bag()
+        ty = np.array([r[0] for r in rows])
+        R = np.vstack([r[1] for r in rows])
+        bag.ty = ty
+        bag.Y = np.zeros_like(R)
+        return bag, R, np.ones(ty.size, dtype=bool)
+
+    def _learn_window(self, why: str, seconds: float) -> str:
+        w = self._window(seconds)
+        if w is None:
+            return "no residuals to learn from"
+        try:
+            model = learn_model([w], self.channels, source=why)
+        except (ValueError, np.linalg.LinAlgError) as exc:
+            return f"cannot learn: {exc}"
+        self._use(model)
+        self.source = why
+        self.learned_at_s = self._t_rel(float(w[0].ty[-1]))
+        return ""
+
+    def relearn(self, why: str = "operator request") -> tuple[bool, str]:
+        """Take the last ``relearn_s`` s as the new reference; refused while in alarm or
+        when any block of that window was in alarm. Returns (done, one-line reason)."""
+        if self.alarms.in_alarm():
+            names = ", ".join(sorted(self.alarms.active))
+            return False, f"refused: in alarm ({names}); re-learning would hide the fault"
+        if not self._rows:
+            return False, "refused: no residuals yet"
+        t_end = self._rows[-1][0]
+        bad = [a for a in self._alarm_blocks if a >= t_end - self.cfg.relearn_s]
+        if bad:
+            return False, (f"refused: the last {self.cfg.relearn_s:.0f} s contain alarm "
+                           f"blocks (latest {self._t_rel(bad[-1]):.0f} s); wait until the "
+                           "window is clean")
+        span = t_end - self._rows[0][0]
+        if span < DM.MIN_BLOCKS * BLOCK_S:
+            need = DM.MIN_BLOCKS * BLOCK_S
+            return False, f"refused: only {span:.0f} s of residuals (need {need:.0f})"
+        err = self._learn_window(f"re-learned ({why})", self.cfg.relearn_s)
+        if err:
+            return False, err
+        self.relearns += 1
+        self.last_relearn = f"{why} at {self.learned_at_s:.0f} s"
+        return True, (f"re-learned on the last {min(span, self.cfg.relearn_s):.0f} s "
+                      f"({self.model.blocks if self.model else 0} blocks)")
+
+    # -------------------------------------------------------------- reporting
+    def describe(self, ch: str) -> dict[str, str]:
+        j = self.channels.index(ch)
+        out = {"level": LEVEL_NAMES[self.views[ch].level], "learning": str(self.learning),
+               "reference": self.source, "blocks": str(self.blocks)}
+        if self.det is not None and self.model is not None:
+            thr = self.det.thr_ch[j]
+            out.update({
+                "method": self.cfg.method, "z": f"{self.z[j]:.3g}",
+                "ewma_score": f"{self.det.scores['ewma'][j]:.3g}",
+                "ewma_warn_error": f"{thr.ewma[0]:.3g} / {thr.ewma[1]:.3g}",
+                "cusum_score": f"{self.det.scores['cusum'][j]:.3g}",
+                "cusum_warn_error": f"{thr.cusum[0]:.3g} / {thr.cusum[1]:.3g}",
+                "phi": f"{self.model.phi[j]:.3g}",
+                "arl0_unit_days_warn_error": f"{self.cfg.arl_warn_days:g} / "
+                                             f"{self.cfg.arl_error_days:g}"})
+        return out
+
+    @property
+    def learning(self) -> bool:
+        return self.model is None
+
+    def message(self, ch: str) -> str:
+        if self.model is None:
+            return f"learning the reference on the first {self.cfg.learn_s:.0f} s"
+        a = self.alarms.active.get(ch)
+        if a is None:
+            return "residual as the reference's at this operating point"
+        return a.text()
+
+    def unit_message(self) -> str:
+        if self.model is None:
+            return f"learning the reference on the first {self.cfg.learn_s:.0f} s"
+        a = self.alarms.active.get("unit")
+        if a is None:
+            return f"T2 {self.det.t2:.3g} within the reference's noise (MEWMA)" if self.det \
+                else ""
+        return a.text()
+
+
+def reference_from_bag(path: str, factors: Any, mode: str, engine: Any = None,
+                       namespace: str | None = None, settle_s: float = 5.0,
+                       dstep: float | None = None, kind: str = "icv") -> ReferenceModel:
+    """Learn the reference from a healthy bag: the twin (these factors, zero-order-hold
+    inputs as the runtime takes them) replayed on it by :func:`gt_twin.gap.twin.run_twin`,
+    residuals after ``settle_s``. Raises GtTwinError subclasses with one line."""
+    from gt_twin.errors import InputError
+    from gt_twin.gap.data import load_bag
+    from gt_twin.gap.twin import TwinSpec, at_measurements, run_twin, widened
+    from gt_twin.model.engine import Engine
+
+    eng = engine if engine is not None else Engine()
+    bag = load_bag(path, eng, namespace, mode=mode)
+    return reference_from_data(bag, factors, mode, eng, settle_s, dstep, kind, source=path,
+                               runner=(TwinSpec, at_measurements, run_twin, widened),
+                               error=InputError)
+
+
+def reference_from_data(bag: BagData, factors: Any, mode: str, engine: Any,
+                        settle_s: float = 5.0, dstep: float | None = None,
+                        kind: str = "icv", source: str = "", runner: Any = None,
+                        error: Any = ValueError) -> ReferenceModel:
+    """As :func:`reference_from_bag` on a BagData already in memory."""
+    if runner is None:
+        from gt_twin.gap.twin import TwinSpec, at_measurements, run_twin, widened
+    else:
+        TwinSpec, at_measurements, run_twin, widened = runner
+    step = float(dstep) if dstep is not None else float(engine.dstep)
+    spec = TwinSpec(widened(engine), factors, kind=kind, dstep=step, mode=mode)
+    R, ok = twin_residuals(bag, spec, run_twin, at_measurements)
+    rows = ok & (bag.ty >= bag.ty[0] + settle_s)
+    try:
+        return learn_model([(bag, R, rows)], bag.channels, source=source)
+    except ValueError as exc:
+        raise error(f"reference {source}: {exc}") from exc
+
+
+def twin_residuals(bag: BagData, spec: Any, run_twin: Any, at_measurements: Any
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Residuals (measured - twin) / measured (N, C) at the bag's measurement rows."""
+    run = run_twin(spec, bag.tu, bag.U)
+    Ys, ok = at_measurements(run, bag.ty)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        R = (bag.Y - Ys) / bag.Y
+    return R, ok & np.all(np.isfinite(R), axis=1)
+
+
+REFERENCE_BAG_KEYS = ("reference_bag", "bag", "source_bag", "bags")
+
+
+def resolve_reference(path: str) -> tuple[str, Any]:
+    """A reference given as a bag (directory or .mcap) or as a calibration record (YAML /
+    JSON with the factors and the bag it was made from under one of
+    ``REFERENCE_BAG_KEYS``): returns (bag path, factors of the record or None)."""
+    from pathlib import Path
+
+    from gt_twin.errors import InputError
+
+    p = Path(path)
+    if not p.exists():
+        raise InputError(f"reference {path}: no such bag or record")
+    if p.is_dir() or p.suffix == ".mcap":
+        return str(p), None
+    from gt_twin.twin.factors import _read_yaml, load_calibration
+
+    data = _read_yaml(p)
+    bag = None
+    if isinstance(data, dict):
+        for k in REFERENCE_BAG_KEYS:
+            v = data.get(k)
+            if isinstance(v, list) and v:
+                v = v[0]
+            if isinstance(v, str) and v:
+                cand = Path(v) if Path(v).is_absolute() else (p.parent / v)
+                bag = str(cand if cand.exists() else Path(v))
+                break
+    if bag is None or not Path(bag).exists():
+        raise InputError(f"reference {path}: a calibration record must name the bag it "
+                         f"was made from ({' / '.join(REFERENCE_BAG_KEYS)}); found "
+                         f"{bag or 'none'}")
+    factors, _ = load_calibration(p)
+    return bag, factors
+
+
+def learn_for_runtime(rt: Any, reference: str, cfg: MonitorConfig | None = None,
+                      namespace: str | None = None) -> ReferenceMonitor:
+    """Learn ``reference`` (bag or record, :func:`resolve_reference`) for the twin runtime
+    ``rt`` (its mode, engine, step and factors unless the record has its own) and switch
+    the runtime's detectors to it."""
+    bag, factors = resolve_reference(reference)
+    model = reference_from_bag(bag, factors if factors is not None else rt.factors, rt.mode,
+                               rt.engine, namespace, settle_s=max(rt.config.settle_time, 5.0),
+                               dstep=float(rt.model.dstep),
+                               kind=str(getattr(rt.model, "kind", "icv")))
+    return rt.use_reference(model, cfg)
+
+
+def alarms_message(monitor: ReferenceMonitor | None, name: str, hardware_id: str
+                   ) -> tuple[int, str] | None:
+    """(version, JSON text) of ``twin/alarms`` (std_msgs/String, latched): the active alarms
+    and their history (docs/monitoring.md); None without reference detectors."""
+    import json
+
+    if monitor is None:
+        return None
+    body = {"twin": name, "hardware_id": hardware_id, "reference": monitor.source,
+            "learning": monitor.learning, "unit_level": LEVEL_NAMES[monitor.unit_level],
+            **monitor.alarms.as_dict()}
+    return monitor.alarms.version, json.dumps(body, allow_nan=False, default=float)
+
+
+def relearn_request(monitor: ReferenceMonitor | None) -> tuple[bool, str]:
+    """The ``~/relearn`` service (std_srvs/Trigger): (success, message)."""
+    if monitor is None:
+        return False, "no reference detectors (set the 'reference' parameter)"
+    return monitor.relearn("operator request (~/relearn)")
