@@ -81,6 +81,16 @@ def _raises(level: np.ndarray, at: int) -> int:
     return int(np.sum(x[1:] & ~x[:-1]) + (1 if x.size and x[0] else 0))
 
 
+def _log(args, unit: int, kind: str, row: dict) -> None:
+    """Append one finished day / case to ``<--log-dir>/unit<unit>.jsonl`` (a partial run
+    can be summarised with ``--summarise DIR``)."""
+    if args.log_dir:
+        d = Path(args.log_dir)
+        d.mkdir(parents=True, exist_ok=True)
+        with open(d / f"unit{unit}.jsonl", "a") as f:
+            f.write(json.dumps({"unit": unit, "kind": kind, **row}, default=str) + "\n")
+
+
 def run_unit(unit: int, args) -> dict:
     wall0 = time.perf_counter()
     eng = Engine()
@@ -98,6 +108,7 @@ def run_unit(unit: int, args) -> dict:
         triples.append((b, R, ok & (b.ty >= b.ty[0] + SETTLE_S)))
     model = RM.learn_model(triples, refs[0].channels,
                            source=f"unit {unit}: {args.ref_days} reference days")
+    _log(args, unit, "reference", {"reference": model.summary()})
     days = []
     for k in range(args.days_per_unit):
         prof = PROFILES[k % len(PROFILES)]
@@ -109,6 +120,7 @@ def run_unit(unit: int, args) -> dict:
                      "T0_mean_K": float(np.mean(bag.U[:, 0])),
                      **{f"{m}_{lvl}": _raises(lv[m], i) for m in METHODS
                         for lvl, i in (("warn", 1), ("error", 2))}})
+        _log(args, unit, "day", days[-1])
     cases = []
     if unit < args.first_unit + args.effect_units:
         dur = args.effect_hours * 3600.0
@@ -130,6 +142,7 @@ def run_unit(unit: int, args) -> dict:
             cases.append({"effect": name, "magnitude": d.magnitude_range[0], "unit": d.unit,
                           "shape": d.shape, "seed": seed, "delay_min": delay,
                           "case_min_after_start": (dur - start) / 60.0})
+            _log(args, unit, "case", cases[-1])
     return {"unit": unit, "reference": model.summary(), "days": days, "cases": cases,
             "wall_s": time.perf_counter() - wall0}
 
@@ -155,10 +168,24 @@ def main() -> None:
     ap.add_argument("--dstep", type=float, default=0.1)
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--out", default=None)
+    ap.add_argument("--log-dir", default=None,
+                    help="append every finished day / case to DIR/unit<N>.jsonl")
+    ap.add_argument("--summarise", default=None, metavar="DIR",
+                    help="only summarise the days / cases logged in DIR (a partial run)")
     args = ap.parse_args()
     wall0 = time.perf_counter()
     units = list(range(args.first_unit, args.first_unit + args.units))
-    if args.workers > 1:
+    if args.summarise:
+        res = []
+        for f in sorted(Path(args.summarise).glob("unit*.jsonl")):
+            rows = [json.loads(x) for x in f.read_text().splitlines() if x.strip()]
+            res.append({"unit": rows[0]["unit"] if rows else None,
+                        "days": [r for r in rows if r["kind"] == "day"],
+                        "cases": [r for r in rows if r["kind"] == "case"],
+                        "reference": next((r["reference"] for r in rows
+                                           if r["kind"] == "reference"), None)})
+        units = [r["unit"] for r in res]
+    elif args.workers > 1:
         with ProcessPoolExecutor(args.workers) as ex:
             res = list(ex.map(run_unit, units, [args] * len(units)))
     else:

@@ -140,7 +140,7 @@ def solve_threshold(arl_target: float, arl: Any, lo: float, hi: float) -> float:
             a = mid
         else:
             b = mid
-        if b - a < 1e-4 * max(1.0, mid):
+        if b - a < 2e-3 * max(1.0, mid):
             break
     return 0.5 * (a + b)
 
@@ -388,7 +388,9 @@ class BlockDetectors:
         self.cp = np.zeros(C)
         self.cm = np.zeros(C)
         self.mw = np.zeros(C)
-        self.size = np.zeros(C)  # EWMA of the unwhitened block residual beyond the reference
+        self.size = np.zeros(C)  # mean residual beyond the reference over the alarm (fraction)
+        self._acc = np.zeros(C)
+        self._n = np.zeros(C)
         self.hyst = {m: [_Hyst(cfg.clear_blocks, cfg.clear_fraction) for _ in range(C)]
                      for m in ("ewma", "cusum")}
         self.unit_hyst = _Hyst(cfg.clear_blocks, cfg.clear_fraction)
@@ -401,7 +403,6 @@ class BlockDetectors:
         lam = cfg.ewma_lambda
         z = np.where(np.isfinite(z), z, 0.0)
         self.ewma = (1.0 - lam) * self.ewma + lam * z
-        self.size = (1.0 - lam) * self.size + lam * np.where(np.isfinite(e), e, 0.0)
         se = math.sqrt(lam / (2.0 - lam))
         ew = np.abs(self.ewma) / se
         k = np.array([t.cusum_k for t in self.thr_ch])
@@ -418,6 +419,11 @@ class BlockDetectors:
               "cusum": np.array([h.update(float(s), *t.cusum) for h, s, t in
                                  zip(self.hyst["cusum"], cu, self.thr_ch, strict=True)])}
         unit = self.unit_hyst.update(min(self.t2, 1.5 * thr.mewma[1]), *thr.mewma)
+        active = np.maximum(lv["ewma"], lv["cusum"]) >= WARN
+        ef = np.where(np.isfinite(e), e, 0.0)
+        self._acc = np.where(active, self._acc + ef, 0.0)
+        self._n = np.where(active, self._n + 1.0, 0.0)
+        self.size = np.where(active, self._acc / np.maximum(self._n, 1.0), ef)
         return {"ewma": lv["ewma"], "cusum": lv["cusum"], "mewma": unit}
 
     def mewma_contributions(self) -> np.ndarray:

@@ -1,0 +1,230 @@
+"""Reference-based detectors (gt_twin/twin/reference_monitor.py, docs/monitoring.md)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gt_twin.errors import InputError
+from gt_twin.gap.data import BagData
+from gt_twin.twin import reference_monitor as RM
+from gt_twin.twin.monitoring import ERROR, OK, WARN
+
+ROOT = Path(__file__).resolve().parents[1]
+CHANNELS = ("T3", "P3", "T7", "P7", "n")
+LEVELS = np.array([606.0, 1.228e6, 825.0, 1.053e5, 314.16])  # SI, measured values
+
+
+def _mc_run_lengths(step, n: int, rng: np.random.Generator, max_k: int = 20000) -> float:
+    state = None
+    alive = np.ones(n, dtype=bool)
+    rl = np.zeros(n)
+    for k in range(1, max_k):
+        state, hit = step(state, rng)
+        hit &= alive
+        rl[hit] = k
+        alive &= ~hit
+        if not alive.any():
+            break
+    return float(rl.mean())
+
+
+def test_arl_formulas_match_monte_carlo():
+    """Thresholds solved for ARL0 = 300 blocks give ~300 in simulation (measured 311, 302,
+    300 with 4000 runs; 3000 runs here, sd of the mean ~2 %; tolerance 10 %)."""
+    rng = np.random.default_rng(5)
+    lam, n = 0.05, 3000
+    L = RM.solve_threshold(300, lambda x: RM.ewma_arl(x, lam), 1.0, 8.0)
+    se = math.sqrt(lam / (2 - lam))
+
+    def ewma(E, r):
+        E = (1 - lam) * (np.zeros(n) if E is None else E) + lam * r.standard_normal(n)
+        return E, np.abs(E) > L * se
+
+    H = RM.solve_threshold(300, lambda x: RM.mewma_arl(x, lam, 5), 1.0, 80.0)
+
+    def mewma(E, r):
+        E = (1 - lam) * (np.zeros((n, 5)) if E is None else E) + lam * r.standard_normal((n, 5))
+        return E, (E ** 2).sum(axis=1) * (2 - lam) / lam > H
+
+    h = RM.solve_threshold(300, lambda x: RM.cusum_arl(x, 0.5), 0.5, 60.0)
+
+    def cusum(S, r):
+        cp, cm = (np.zeros(n), np.zeros(n)) if S is None else S
+        x = r.standard_normal(n)
+        cp, cm = np.maximum(0, cp + x - 0.5), np.maximum(0, cm - x - 0.5)
+        return (cp, cm), np.maximum(cp, cm) > h
+
+    for name, step in (("ewma", ewma), ("mewma", mewma), ("cusum", cusum)):
+        arl = _mc_run_lengths(step, n, rng)
+        assert abs(arl / 300 - 1) < 0.10, (name, arl)
+
+
+def test_offset_arl_and_sidak():
+    f = lambda d: RM.ewma_arl(5.0, 0.05, 101, d)  # noqa: E731
+    assert RM.offset_arl(f, 0.0) == pytest.approx(f(0.0))
+    assert RM.offset_arl(f, 0.3) < f(0.0)  # day-to-day offsets shorten the ARL
+    cfg = RM.MonitorConfig()
+    assert RM.thresholds(cfg, 5, 0.3).ewma[0] > RM.thresholds(cfg, 5, 0.0).ewma[0]
+    # Sidak: C channels at the per-channel ARL give the unit ARL (geometric run lengths)
+    a = RM.channel_arl(1000.0, 5)
+    assert 1 - (1 - 1 / a) ** 5 == pytest.approx(1 / 1000.0, rel=1e-9)
+
+
+def synth(seed: int, hours: float = 3.0, step: tuple[int, float, float] | None = None
+          ) -> tuple[BagData, np.ndarray]:
+    """A 1 Hz island-mode series: load and IGV cycling, residuals = smooth function of the
+    load + AR(1) noise (phi 0.6 at 1 Hz) + white; ``step`` (channel, from s, size) adds a
+    step to one channel's residual."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(0.0, hours * 3600.0, 1.0)
+    ph = rng.uniform(0, 2 * math.pi)
+    ngen = 100e6 + 20e6 * np.sin(2 * math.pi * t / 2400.0 + ph)
+    igv = np.radians(72.0 + 8.0 * np.sin(2 * math.pi * t / 2400.0 + ph))
+    T0 = 288.0 + 0.2 * np.sin(2 * math.pi * t / 7200.0)
+    U = np.column_stack([T0, np.full(t.size, 101325.0), np.full(t.size, 7.5), ngen, igv])
+    L = ngen / 120e6
+    R = np.empty((t.size, 5))
+    for j in range(5):
+        a = np.zeros(t.size)
+        e = rng.standard_normal(t.size) * 2e-4
+        for k in range(1, t.size):
+            a[k] = 0.6 * a[k - 1] + e[k]
+        R[:, j] = 1e-3 * (j + 1) * (L - 0.8) ** 2 + a + rng.standard_normal(t.size) * 2e-4
+    if step is not None:
+        j, t0, size = step
+        R[t >= t0, j] += size
+    Y = np.tile(LEVELS, (t.size, 1))
+    return BagData(tu=t, U=U, ty=t, Y=Y, mode="island"), R
+
+
+def _model() -> RM.ReferenceModel:
+    refs = []
+    for s in (1, 2):
+        bag, R = synth(s)
+        refs.append((bag, R, bag.ty >= 60.0))
+    return RM.learn_model(refs, CHANNELS, source="synthetic")
+
+
+def test_whitened_residual_of_a_new_healthy_period_is_near_standard_normal():
+    model = _model()
+    bag, R = synth(3)
+    rows = bag.ty >= 60.0
+    X, Y, tb = RM.block_features(bag, bag.ty[rows], R[rows], model.discrepancy)
+    out = RM.run_blocks(model, X, Y, tb, RM.MonitorConfig())
+    z = out["z"]
+    assert np.all(np.abs(z.mean(axis=0)) < 0.35), z.mean(axis=0)
+    assert np.all((z.std(axis=0) > 0.6) & (z.std(axis=0) < 1.4)), z.std(axis=0)
+    for m in ("ewma", "cusum"):
+        assert out[m].max() == OK, m
+    assert out["mewma"].max() == OK
+
+
+def test_a_step_on_one_channel_is_named_with_its_size_and_start():
+    """+0.2 % on T7 (about 5 block sd) from 5400 s: the EWMA warns on T7 only, the alarm
+    says T7, when, and the size in K (0.002 x 825 K = 1.65 K: the mean excess over the
+    alarm within 20 %; at the raise one block's, within 50 %)."""
+    model = _model()
+    bag, R = synth(4, hours=3.0, step=(2, 5400.0, 2e-3))
+    mon = _stream(model, bag, R)
+    raised = [h for h in mon.alarms.history if h["event"] == "raised" and h["source"] != "unit"]
+    assert raised and raised[0]["source"] == "T7", mon.alarms.history[:3]
+    first = raised[0]
+    assert 5400.0 <= first["since_s"] <= 5400.0 + 600.0
+    assert first["unit"] == "K"
+    assert 0.5 * 1.65 <= first["size"] <= 1.5 * 1.65, first
+    assert mon.alarms.active["T7"].size == pytest.approx(1.65, rel=0.2)
+    assert "T7" in first["text"] and "since" in first["text"]
+    assert mon.views["T7"].level >= WARN
+    assert all(mon.views[c].level == OK for c in CHANNELS if c != "T7")
+
+
+def _stream(model, bag, R, cfg=None) -> RM.ReferenceMonitor:
+    mon = RM.ReferenceMonitor(CHANNELS, model, cfg)
+    mon.set_origin(0)
+    for k in range(bag.tu.size):
+        ns = int(round(bag.tu[k] * 1e9))
+        mon.add_input(ns, bag.U[k, 0], bag.U[k, 3], bag.U[k, 4])
+        if bag.ty[k] >= 60.0:
+            mon.add_residual(ns, dict(zip(CHANNELS, R[k].tolist(), strict=True)),
+                             dict(zip(CHANNELS, bag.Y[k].tolist(), strict=True)))
+    return mon
+
+
+def test_streaming_monitor_equals_the_batch_blocks():
+    model = _model()
+    bag, R = synth(6, hours=1.0, step=(1, 2400.0, 3e-3))
+    mon = _stream(model, bag, R)
+    rows = bag.ty >= 60.0
+    X, Y, tb = RM.block_features(bag, bag.ty[rows], R[rows], model.discrepancy)
+    out = RM.run_blocks(model, X, Y, tb, RM.MonitorConfig())
+    # the last block waits for inputs 2.5 s beyond it (centred smoothing): one fewer
+    assert mon.blocks == tb.size - 1
+    np.testing.assert_allclose(mon.z, out["z"][mon.blocks - 1], atol=1e-9)
+    first_batch = tb[np.flatnonzero(out["ewma"][:, 1] >= WARN)[0]]
+    first_stream = next(h["t_s"] for h in mon.alarms.history if h["source"] == "P3")
+    # the batch block time is its mean (1 Hz: the 3rd of 5 rows), the stream its last row
+    assert first_stream == pytest.approx(first_batch + 2.0, abs=1e-6)
+
+
+def test_relearn_is_refused_in_alarm_and_accepted_when_clean():
+    model = _model()
+    cfg = RM.MonitorConfig(relearn_s=1200.0)
+    bag, R = synth(7, hours=1.5, step=(0, 2700.0, 4e-3))
+    mon = _stream(model, bag, R, cfg)
+    assert mon.alarms.in_alarm()
+    ok, why = mon.relearn("test")
+    assert not ok and "in alarm" in why and "T3" in why
+    clean = RM.ReferenceMonitor(CHANNELS, model, cfg)
+    bag2, R2 = synth(8, hours=1.0)
+    clean = _stream(model, bag2, R2, cfg)
+    assert not clean.alarms.in_alarm()
+    ok, why = clean.relearn("test")
+    assert ok, why
+    assert clean.relearns == 1 and clean.source.startswith("re-learned")
+
+
+def test_without_reference_the_monitor_learns_on_its_first_window():
+    cfg = RM.MonitorConfig(learn_s=1800.0)
+    bag, R = synth(9, hours=1.5)
+    mon = _stream(None, bag, R, cfg)
+    assert not mon.learning and mon.model is not None
+    assert mon.learned_at_s == pytest.approx(1860.0, abs=10.0)
+
+
+def test_alarms_message_is_json_with_active_and_history():
+    import json
+
+    model = _model()
+    bag, R = synth(10, hours=1.0, step=(2, 1800.0, 4e-3))
+    mon = _stream(model, bag, R)
+    version, text = RM.alarms_message(mon, "/unit1/twin_node", "unit1")
+    body = json.loads(text)
+    assert version > 0 and body["hardware_id"] == "unit1"
+    assert any(a["source"] == "T7" for a in body["active"])
+    assert body["history"][0]["event"] == "raised"
+    assert RM.alarms_message(None, "x", "y") is None
+    assert RM.relearn_request(None)[0] is False
+
+
+def test_a_missing_reference_is_one_input_error(tmp_path):
+    with pytest.raises(InputError, match="no such bag"):
+        RM.resolve_reference(str(tmp_path / "nope"))
+    rec = tmp_path / "rec.yaml"
+    rec.write_text("factors: {Com_W: 1.0}\n")
+    with pytest.raises(InputError, match="must name the bag"):
+        RM.resolve_reference(str(rec))
+
+
+def test_replay_with_a_learned_reference_keeps_a_healthy_bag_out_of_error():
+    """bags/steps (grid) with ``--reference learn``: no ERROR after the 600 s window
+    (measured: no WARN either; docs/monitoring.md)."""
+    from gt_twin.twin.replay import replay
+
+    res = replay(ROOT / "bags" / "steps", reference="learn", report=False)
+    s = res.summary()
+    assert s["monitor"]["source"] == "first window"
+    assert all(v["ERROR"] == 0.0 for v in s["alarm_s"].values()), s["alarm_s"]
