@@ -11,7 +11,7 @@ import pytest
 from gt_twin.errors import InputError
 from gt_twin.gap.data import BagData
 from gt_twin.twin import reference_monitor as RM
-from gt_twin.twin.monitoring import ERROR, OK, WARN
+from gt_twin.twin.monitoring import OK, WARN
 
 ROOT = Path(__file__).resolve().parents[1]
 CHANNELS = ("T3", "P3", "T7", "P7", "n")
@@ -228,3 +228,47 @@ def test_replay_with_a_learned_reference_keeps_a_healthy_bag_out_of_error():
     s = res.summary()
     assert s["monitor"]["source"] == "first window"
     assert all(v["ERROR"] == 0.0 for v in s["alarm_s"].values()), s["alarm_s"]
+
+
+def test_node_relearn_service_and_reference_parameter():
+    """twin_node: ``~/relearn`` (std_srvs/Trigger) answers with a reason; a reference that
+    is not there is one line at start (SystemExit), no traceback."""
+    import os
+
+    rclpy = pytest.importorskip("rclpy")
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+    from std_srvs.srv import Trigger
+
+    from gt_twin.nodes.twin_node import TwinNode
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=80 + os.getpid() % 20)
+    ex = SingleThreadedExecutor(context=ctx)
+    nodes = []
+    try:
+        node = TwinNode(context=ctx, namespace="unit9")
+        nodes.append(node)
+        client_node = rclpy.create_node("relearn_client", context=ctx)
+        nodes.append(client_node)
+        ex.add_node(node)
+        ex.add_node(client_node)
+        cli = client_node.create_client(Trigger, "/unit9/twin_node/relearn")
+        assert cli.wait_for_service(timeout_sec=10.0)
+        fut = cli.call_async(Trigger.Request())
+        ex.spin_until_future_complete(fut, timeout_sec=10.0)
+        resp = fut.result()
+        assert resp is not None and resp.success is False
+        assert "no reference detectors" in resp.message
+        bad = TwinNode("twin_bad", context=ctx, defer_start=True,
+                       parameter_overrides=[Parameter("reference",
+                                                      value="/nonexistent/ref_bag")])
+        nodes.append(bad)
+        with pytest.raises(SystemExit, match="twin_node: reference: .*no such bag"):
+            bad.start()
+    finally:
+        ex.shutdown()
+        for n in nodes:
+            n.destroy_node()
+        rclpy.try_shutdown(context=ctx)
