@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 from pathlib import Path
 
@@ -101,6 +102,7 @@ def synth(seed: int, hours: float = 3.0, step: tuple[int, float, float] | None =
     return BagData(tu=t, U=U, ty=t, Y=Y, mode="island"), R
 
 
+@functools.lru_cache(maxsize=1)
 def _model() -> RM.ReferenceModel:
     refs = []
     for s in (1, 2):

@@ -43,6 +43,7 @@ widely: the predictive variance grows outside that window's operating range).
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections import deque
 from collections.abc import Iterable, Mapping, Sequence
@@ -668,8 +669,15 @@ class ReferenceMonitor:
                 continue
             self._process(blk)
 
-    def _input_bag(self) -> BagData:
-        A = np.array(self._inputs)
+    def _input_bag(self, since: float = -math.inf) -> BagData:
+        """The kept inputs (from plant time ``since``, s) as a BagData for the features."""
+        if math.isfinite(since):
+            k = len(self._inputs)
+            while k > 0 and self._inputs[k - 1][0] >= since:
+                k -= 1
+            A = np.array(list(itertools.islice(self._inputs, k, None)))
+        else:
+            A = np.array(self._inputs)
         U = np.zeros((A.shape[0], 5))
         U[:, 0], U[:, 3], U[:, 4] = A[:, 1], A[:, 2], A[:, 3]  # island order T0 P0 Wf Ngen IGV
         return BagData(tu=A[:, 0], U=U, ty=A[:, 0], Y=np.zeros((A.shape[0], 5)),
@@ -689,7 +697,7 @@ class ReferenceMonitor:
                 self._learn_window("first window", self.cfg.learn_s)
             return
         assert self.det is not None
-        bag = self._input_bag()
+        bag = self._input_bag(float(t[0]) - HISTORY_S)
         disc = self.model.discrepancy
         X, _ = DM.design(DM.operating_point(bag, t), disc.use_t0)
         with np.errstate(invalid="ignore"):
