@@ -20,7 +20,8 @@ the 5 s blocks as the twin runtime's monitor does (``run_blocks``).
 Prints one JSON object: healthy days, false alarms per day per unit (WARN and ERROR raises;
 for the per-channel methods a unit alarm is the first channel to raise while none is in
 alarm), and per effect the detection delays (minutes from the start to the first WARN;
-median and 90th percentile over the cases, non-detections counted as beyond the case).
+median and 90th percentile over the cases that were not in alarm before the effect began,
+non-detections counted as infinite; the others are counted as ``in_alarm_before_start``).
 """
 
 from __future__ import annotations
@@ -202,6 +203,10 @@ def main() -> None:
                                                     **{m: [] for m in METHODS}})
             e["cases"] += 1
             for m in METHODS:
+                if c["delay_min"].get(f"{m}_alarm_blocks_before_start", 0):
+                    e.setdefault(f"{m}_in_alarm_before", 0)
+                    e[f"{m}_in_alarm_before"] += 1  # no delay: it alarmed before the effect
+                    continue
                 v = c["delay_min"][m]
                 e[m].append(v if v is not None else math.inf)
     delays = {}
@@ -210,7 +215,9 @@ def main() -> None:
         for m in METHODS:
             x = e[m]
             delays[name][m] = {"median_min": _pct(x, 50), "p90_min": _pct(x, 90),
-                               "detected": int(sum(math.isfinite(v) for v in x))}
+                               "detected": int(sum(math.isfinite(v) for v in x)),
+                               "clean_cases": len(x),
+                               "in_alarm_before_start": e.get(f"{m}_in_alarm_before", 0)}
     cfg = RM.MonitorConfig()
     out = {"healthy_days": n_days, "units": units, "false_alarms_per_day_per_unit": fa,
            "target": {"arl_warn_days": cfg.arl_warn_days,
