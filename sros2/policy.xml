@@ -27,12 +27,14 @@
             <topic>twin/residuals</topic>
             <topic>twin/state</topic>
             <topic>twin/correction</topic>
+            <topic>twin/alarms</topic>
             <topic>/diagnostics</topic>
             <topic>/rosout</topic>
             <topic>/parameter_events</topic>
             <topic>~/transition_event</topic>
           </topics>
           <services reply="ALLOW">
+            <service>~/relearn</service>
             <service>~/describe_parameters</service>
             <service>~/get_parameter_types</service>
             <service>~/get_parameters</service>
@@ -139,6 +141,7 @@
             <topic>twin/state</topic>
             <topic>twin/correction</topic>
             <topic>calibrator/status</topic>
+            <topic>twin/alarms</topic>
             <topic>/diagnostics</topic>
           </topics>
           <topics publish="ALLOW">
@@ -147,6 +150,7 @@
           </topics>
           <services request="ALLOW">
             <service>calibrator_node/recalibrate</service>
+            <service>twin_node/relearn</service>
             <service>twin_node/get_parameters</service>
             <service>twin_node/list_parameters</service>
             <service>twin_node/describe_parameters</service>
