@@ -2,7 +2,7 @@
 <?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
 <package format="3">
   <name>gt_twin</name>
-  <version>0.1.0</version>
+  <version>0.3.0</version>
   <description>Digital twin of a single-shaft heavy-duty gas turbine (GE PG9171E): component-level
     CMF/ICV models, MIDBO model correction, ROS 2 twin, calibrator and recorder nodes, sim-to-real
     gap analysis.</description>

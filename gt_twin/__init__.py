@@ -3,4 +3,4 @@
 The numba on-disk cache is keyed on the model sources (see :mod:`gt_twin.model`).
 """
 
-__version__ = "0.1.0"
+__version__ = "0.3.0"
