@@ -635,6 +635,40 @@ def test_named_series_conversions() -> None:
         NamedSeries(np.arange(1), ("a", "a"), np.zeros((1, 2)))
 
 
+_NAMES = st.lists(st.sampled_from(["T0", "P0", "Wf", "n", "x"]), max_size=6)
+_MESSAGE = _NAMES.flatmap(lambda names: st.tuples(
+    st.just(names), st.lists(st.floats(-1e6, 1e6), min_size=max(len(names) - 2, 0),
+                             max_size=len(names) + 1)))
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.lists(_MESSAGE, max_size=12), st.lists(st.sampled_from(["P0", "T0", "y"]),
+                                                  max_size=2))
+def test_from_joint_states_matches_a_per_message_reading(messages, leading) -> None:
+    """Names in any order, repeated, missing, without a position, or more positions than
+    names: the series equals a plain per-message reading (first occurrence of a name wins,
+    columns in order of first appearance after ``leading``)."""
+    msgs = [(k, {"header": {"stamp": {"sec": k + 1, "nanosec": 0}}, "name": names,
+                 "position": pos}) for k, (names, pos) in enumerate(messages)]
+    got = NamedSeries.from_joint_states(msgs, leading)
+    cols = list(dict.fromkeys(leading))
+    rows = []
+    for names, pos in messages:
+        row: dict[str, float] = {}
+        for name, value in zip(names, pos, strict=False):
+            if name not in cols:
+                cols.append(name)
+            row.setdefault(name, value)
+        rows.append(row)
+    want = np.array([[row.get(c, np.nan) for c in cols] for row in rows]).reshape(len(rows),
+                                                                             len(cols))
+    assert list(got.names) == cols
+    assert np.array_equal(got.values, want, equal_nan=True)
+    assert got.stamps_ns.tolist() == [(k + 1) * 1_000_000_000 for k in range(len(messages))]
+    assert got.missing == {c: int(np.isnan(want[:, j]).sum()) for j, c in enumerate(cols)
+                           if np.isnan(want[:, j]).any()}
+
+
 def test_bagio_does_not_import_rclpy() -> None:
     code = "import sys, gt_twin.bagio; sys.exit(1 if 'rclpy' in sys.modules else 0)"
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0

@@ -84,24 +84,33 @@ class NamedSeries:
         """
         columns: dict[str, int] = {str(n): i for i, n in enumerate(dict.fromkeys(names))}
         stamps: list[int] = []
-        rows: list[dict[int, float]] = []
-        for log_time_ns, msg in messages:
+        # messages grouped by their (names, number of positions): a topic's messages almost
+        # always share one name list, so the name -> column map is built once per group and
+        # the values are filled with one array assignment per group
+        groups: dict[tuple[tuple[str, ...], int], tuple[list[int], list[Any], Any, Any]] = {}
+        for k, (log_time_ns, msg) in enumerate(messages):
             stamps.append(joint_state_stamp_ns(msg, log_time_ns))
-            row: dict[int, float] = {}
-            positions = _sequence(_get(msg, "position"))
-            for i, name in enumerate(_sequence(_get(msg, "name"))):
-                if i >= len(positions):
-                    break
-                col = columns.setdefault(str(name), len(columns))
-                row.setdefault(col, float(positions[i]))
-            rows.append(row)
-        values = np.full((len(rows), len(columns)), np.nan)
-        present = np.zeros((len(rows), len(columns)), dtype=bool)
-        for i, row in enumerate(rows):
-            if row:
-                cols = np.fromiter(row.keys(), dtype=np.intp, count=len(row))
-                values[i, cols] = np.fromiter(row.values(), dtype=np.float64, count=len(row))
-                present[i, cols] = True
+            positions = _get(msg, "position")
+            if positions is None:
+                positions = ()
+            key = (tuple(str(n) for n in _sequence(_get(msg, "name"))), len(positions))
+            group = groups.get(key)
+            if group is None:
+                first: dict[int, int] = {}  # column -> index of its first occurrence
+                for i, name in enumerate(key[0][: key[1]]):
+                    first.setdefault(columns.setdefault(name, len(columns)), i)
+                group = groups[key] = ([], [], np.fromiter(first, dtype=np.intp),
+                                       np.fromiter(first.values(), dtype=np.intp))
+            group[0].append(k)
+            group[1].append(positions)
+        values = np.full((len(stamps), len(columns)), np.nan)
+        present = np.zeros((len(stamps), len(columns)), dtype=bool)
+        for rows, positions_list, cols, src in groups.values():
+            if cols.size:
+                at = np.asarray(rows, dtype=np.intp)[:, None]
+                block = np.asarray(positions_list, dtype=np.float64)  # (messages, positions)
+                values[at, cols] = block[:, src]
+                present[at, cols] = True
         absent = (~present).sum(axis=0)
         missing = {name: int(absent[j]) for name, j in columns.items() if absent[j]}
         return cls(np.asarray(stamps, dtype=np.int64), tuple(columns), values, missing, topic)
