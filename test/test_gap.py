@@ -8,6 +8,7 @@ bags (300 s at 10 Hz) keep the module to a couple of minutes on two cores.
 """
 
 import inspect
+import json
 from pathlib import Path
 
 import numpy as np
@@ -164,3 +165,25 @@ def test_bias_step_shape_has_a_fitted_onset():
     assert e.measured(99.0, y, 0.1)["T7"] == 800.0
     assert e.measured(101.0, y, 0.1)["T7"] == pytest.approx(804.0)  # half-way up the rise
     assert e.measured(105.0, y, 0.1) == pytest.approx({**y, "T7": 808.0})
+
+
+def test_a_case_whose_diagnosis_raises_is_scored_as_error(tmp_path: Path, monkeypatch) -> None:
+    """The benchmark keeps going when one diagnosis raises: the case's result row says
+    ``error`` with the exception's text, the oracle calls it undetectable, the bag is removed."""
+    import gt_twin.gap.diagnosis as D
+
+    cs = B.case_spec(1214, 0, 60.0, 10.0)
+    bag = tmp_path / "bags" / cs.name
+    monkeypatch.setattr(B, "make_case_bag", lambda cs, out, plant_mode="grid": (
+        bag.mkdir(parents=True), bag)[1])
+
+    def boom(*a, **k):
+        raise ZeroDivisionError("float division by zero")
+
+    monkeypatch.setattr(D, "diagnose_bag", boom)
+    row = B.run_case(cs, tmp_path)
+    assert row["verdict"] == "error" and row["detectable"] is False
+    res = json.loads((tmp_path / "results" / f"{cs.name}.json").read_text())
+    assert res["reason"] == "ZeroDivisionError: float division by zero"
+    assert res["ranking"] == [] and res["sim_s"] >= 0 and res["wall_s"] >= 0
+    assert not bag.exists()

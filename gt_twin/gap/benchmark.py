@@ -169,6 +169,12 @@ def oracle(d: Any, cs: CaseSpec, bag_path: Path) -> dict:
             "detectable": det}
 
 
+def _failed_case(case: int, exc: Exception, wall_s: float, sim_s: float) -> dict[str, Any]:
+    """The result row of a case whose diagnosis raised (scored as verdict ``error``)."""
+    return {"case": case, "verdict": "error", "reason": f"{type(exc).__name__}: {exc}",
+            "ranking": [], "how_far": {}, "wall_s": wall_s, "sim_s": sim_s}
+
+
 def run_case(cs: CaseSpec, out: Path, keep_bags: bool = False, workers: int = 1,
              mode: str = "grid", plant_mode: str = "grid") -> dict:
     """Simulate, diagnose (blind, twin in ``mode``), then the oracle; writes results/ and
@@ -183,9 +189,7 @@ def run_case(cs: CaseSpec, out: Path, keep_bags: bool = False, workers: int = 1,
         d = diagnose_bag(bag, options=Options(workers=workers, mode=mode))  # the bag path only
     except Exception as exc:  # noqa: BLE001 - a failed case is scored as such
         d = None
-        res = {"case": cs.case, "verdict": "error", "reason": f"{type(exc).__name__}: {exc}",
-               "ranking": [], "how_far": {}, "wall_s": time.perf_counter() - t0 - t_sim,
-               "sim_s": t_sim}
+        res = _failed_case(cs.case, exc, time.perf_counter() - t0 - t_sim, t_sim)
     else:
         res = {"case": cs.case, "verdict": d.verdict, "reason": d.reason,
                "alternatives": d.alternatives,
@@ -484,9 +488,7 @@ def run_variant_case(cs: VariantCase, out: Path, keep_bags: bool = False, worker
         d = diagnose_bag(bag, options=Options(workers=workers, mode=mode), references=refs)
     except Exception as exc:  # noqa: BLE001 - a failed case is scored as such
         d = None
-        res = {"case": cs.case, "verdict": "error", "reason": f"{type(exc).__name__}: {exc}",
-               "ranking": [], "how_far": {}, "wall_s": time.perf_counter() - t0 - t_sim,
-               "sim_s": t_sim}
+        res = _failed_case(cs.case, exc, time.perf_counter() - t0 - t_sim, t_sim)
     else:
         ref_d = d.reference or {}
         res = {"case": cs.case, "verdict": d.verdict, "reason": d.reason,
