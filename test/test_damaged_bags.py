@@ -350,6 +350,7 @@ def test_calibrate_bag_entry_point(corpus: dict, capsys, name: str) -> None:
     _check_entry(rc, out, err, "calibrate", name, "read_warning")
 
 
+@pytest.mark.filterwarnings("error::RuntimeWarning")   # no inf/empty-slice arithmetic inside
 @pytest.mark.parametrize("name", ["intact", "truncated_500", "flip200_middle", "wrong_type",
                                   "truncated_000"])
 def test_diagnose_entry_point(corpus: dict, capsys, name: str) -> None:

@@ -187,3 +187,18 @@ def test_a_case_whose_diagnosis_raises_is_scored_as_error(tmp_path: Path, monkey
     assert res["reason"] == "ZeroDivisionError: float division by zero"
     assert res["ranking"] == [] and res["sim_s"] >= 0 and res["wall_s"] >= 0
     assert not bag.exists()
+
+
+def test_derivative_on_repeated_stamps_is_finite() -> None:
+    """A damaged bag repeats stamps: the derivative used by the dynamic analysis stays
+    finite and, for y = 2 t + 1, equals the slope 2 at every sample (repeats included)."""
+    import warnings
+
+    from gt_twin.gap.where import _gradient
+
+    t = np.array([0.0, 0.1, 0.1, 0.2, 0.3, 0.3, 0.3, 0.4])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        d = _gradient(2.0 * t + 1.0, t)
+    np.testing.assert_allclose(d, 2.0, rtol=1e-12)
+    assert np.all(_gradient(np.ones(3), np.zeros(3)) == 0.0)

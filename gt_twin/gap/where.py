@@ -101,17 +101,28 @@ def bands(bag: BagData, R: np.ndarray, rows: np.ndarray, noise: NoiseModel,
     return out
 
 
+def _gradient(y: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """dy/dt on stamps t (s) that may repeat (a damaged or bursty bag): samples sharing a
+    stamp are averaged, the derivative is taken on the distinct stamps and mapped back (a
+    repeated stamp would otherwise divide by zero)."""
+    tu, inv, cnt = np.unique(t, return_inverse=True, return_counts=True)
+    if tu.size < 2:
+        return np.zeros_like(y)
+    yu = np.bincount(inv, weights=y) / cnt
+    return np.gradient(yu, tu)[inv]
+
+
 def _xcorr(x: np.ndarray, d: np.ndarray, lags: np.ndarray) -> np.ndarray:
     """Correlation of x[t] with d[t - lag] for each lag (samples)."""
     out = np.zeros(lags.size)
     n = x.size
     for i, L in enumerate(lags):
+        if n - abs(int(L)) < 10:   # a short bag: too few pairs at this lag
+            continue
         if L >= 0:
             a, b = x[L:], d[:n - L]
         else:
             a, b = x[:n + L], d[-L:]
-        if a.size < 10:
-            continue
         sa, sb = np.std(a), np.std(b)
         if sa > 0 and sb > 0:
             out[i] = float(np.mean((a - a.mean()) * (b - b.mean())) / (sa * sb))
@@ -134,7 +145,7 @@ def derivative_signatures(bag: BagData, R: np.ndarray, Ys: np.ndarray, rows: np.
     der = {}
     for name, y in regs.items():
         ys = rolling_mean(np.where(np.isfinite(y), y, np.nanmean(y)), sm)
-        der[name] = np.gradient(ys, t)
+        der[name] = _gradient(ys, t)
     out: dict[str, Any] = {"lags_s": (lags * dt).tolist()}
     for k, c in enumerate(bag.channels):
         r = np.where(np.isfinite(R[:, k]), R[:, k], 0.0)
