@@ -8,8 +8,13 @@ is a boundary condition and the generator power Ngen a compared channel).
 2. Runs the calibrator once on that data (steady windows -> MIDBO + polish -> held-out
    check) exactly as ``calibrator_node`` does, and writes the calibration record.
 3. Replays the bag again with the new calibration (only if it was accepted).
-4. Diagnoses the sim-to-real gap of the bag (``gt-twin diagnose``, default factors): which
-   unmodelled effect explains the residuals and how far they shrink with it.
+4. Diagnoses what changed since a healthy reference of the same unit (``gt-twin diagnose
+   BAG --reference REF``; default ``bags/case_a_ref``, case_a's day without the effect): the
+   twin is calibrated on the reference and its model-form error learned there; which
+   unmodelled effect explains the change and how far the residuals shrink with it. The
+   fault warnings against the same reference (``gt-twin replay BAG --reference REF``) give
+   the first warning. Without a reference (``--reference none``) the diagnosis runs on the
+   default factors and cannot separate model-form error from an effect.
 5. Solves the paper's Table 7 case and draws the maps.
 Everything goes to ``--out`` with a Markdown report (``report.md``) and PNG figures.
 """
@@ -26,6 +31,7 @@ from gt_twin.model.layout import MODES, measured_for
 NAME = "demo"
 HELP = "replay a bundled bag through the twin and the calibrator; write a report"
 DEFAULT_BAG = Path(__file__).resolve().parents[2] / "bags" / "case_a"
+DEFAULT_REFERENCE = DEFAULT_BAG.with_name("case_a_ref")  # case_a's command without the effect
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -34,6 +40,33 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0, help="optimizer seed")
     p.add_argument("--mode", choices=MODES, default="grid",
                    help="operating mode of twin, calibrator and diagnosis")
+    p.add_argument("--reference", default=None, metavar="REF_BAG",
+                   help="healthy bag of the same unit the diagnosis and the fault warnings "
+                        "compare against (default: bags/case_a_ref with the default bag, "
+                        "none otherwise); 'none': no reference")
+
+
+def reference_of(args: argparse.Namespace) -> Path | None:
+    """The demo's reference bag: ``--reference``, else the bundled one for the default bag."""
+    ref = args.reference
+    if ref is None:
+        return DEFAULT_REFERENCE if Path(args.bag).resolve() == DEFAULT_BAG else None
+    if str(ref).lower() == "none":
+        return None
+    if not Path(ref).exists():
+        raise FileNotFoundError(f"reference bag {ref} not found")
+    return Path(ref)
+
+
+def first_warning(res: Any) -> dict[str, Any] | None:
+    """The first alarm raised by the reference detectors of a replay (its JSON event), or
+    None; several raised in the same block are joined in ``texts``."""
+    events = [e for e in ((res.monitor or {}).get("alarms") or {}).get("history", [])
+              if e.get("event") == "raised"]
+    if not events:
+        return None
+    t0 = min(e["t_s"] for e in events)
+    return {"t_s": t0, "texts": [e["text"] for e in events if e["t_s"] == t0]}
 
 
 def _rms_line(label: str, rms: dict[str, float], channels: tuple[str, ...]) -> str:
@@ -72,17 +105,28 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         after = replay(bag, correction=outcome.record_path, out=out / "after", mode=mode)
     else:
         progress(f"[3/5] calibration not accepted: {outcome.reason}")
-    progress(f"[4/5] sim-to-real gap of {bag} (default factors)")
+    ref = reference_of(args)
     from gt_twin.gap.diagnosis import Options, diagnose_bag, make_pool
     from gt_twin.gap.report import write_report
     from gt_twin.progress import ProgressExecutor
 
+    warn = None
+    if ref is not None:
+        progress(f"[4/5] what changed since the reference {ref}: fault warnings, then the "
+                 "gap diagnosis")
+        watched = replay(bag, reference=ref, mode=mode, report=False)
+        warn = first_warning(watched)
+    else:
+        progress(f"[4/5] sim-to-real gap of {bag} (no reference: default factors)")
     opt = Options(mode=mode)
     with make_pool(opt.workers) as pool:
-        gap = diagnose_bag(bag, options=opt, executor=ProgressExecutor(
-            pool, desc="demo: candidate fits", unit="fit", label=lambda task: task[1].label))
+        gap = diagnose_bag(bag, options=opt, references=[ref] if ref is not None else (),
+                           executor=ProgressExecutor(pool, desc="demo: candidate fits",
+                                                     unit="fit",
+                                                     label=lambda task: task[1].label))
     gap_files = write_report(gap, out / "gap")
     gap_best = gap.how_far()
+    gref = gap.reference
     progress("[5/5] steady state at the paper's Table 7 inputs and the maps")
     parser = build_parser()
     steady = parser.parse_args(["steady"])
@@ -123,8 +167,36 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
               "", "| factor | value (multiplier, -) |", "|---|---|"]
     factors = outcome.factors.as_dict() if outcome.factors else {}
     lines += [f"| {k} | {v:.5f} |" for k, v in factors.items()]  # multipliers [-]
-    lines += ["", "## Sim-to-real gap (default factors; `gt-twin diagnose`)", "",
-              f"- verdict: **{gap.verdict}** — {gap.reason}"]
+    if ref is not None:
+        cov, mf = gref["coverage"], gref["model_form"]
+        cal = gref["calibration"]
+        lines += ["", f"## What changed since the reference (`gt-twin diagnose {bag.name} "
+                  f"--reference {ref.name}`)", "",
+                  f"Reference: `{ref}`, a healthy period of the same unit (here: case_a's "
+                  "day without the effect, bags/README.md). The twin is calibrated on the "
+                  f"reference ({cal.get('method')}, {cal.get('points', '-')} steady points; "
+                  "not the calibration above, which was fitted on the faulty bag and absorbs "
+                  "part of the effect) and the model-form error it keeps there is learned as "
+                  "a function of the operating point; the diagnosis asks what changed since. "
+                  "Without a reference the diagnosis cannot separate the twin's model-form "
+                  "error from an effect (`--reference none` shows that run).", "",
+                  f"- verdict: **{gap.verdict}** — {gap.reason}",
+                  f"- coverage: {cov['outside']:.0%} of the rows outside the reference's "
+                  "load / IGV / ambient range" + (" (extrapolating)" if cov["extrapolating"]
+                                                  else ""),
+                  f"- model-form error (the reference's, at this bag's operating points): "
+                  f"largest in {mf['largest']} ({mf['channels'][mf['largest']]['rms']:.3%} "
+                  "RMS)"]
+        if warn is not None:
+            lines.append(f"- first fault warning against the reference (`gt-twin replay "
+                         f"{bag.name} --reference {ref.name}`): {warn['t_s']:.1f} s — "
+                         + "; ".join(warn["texts"]))
+        else:
+            lines.append("- fault warnings against the reference: none raised")
+    else:
+        lines += ["", "## Sim-to-real gap (no reference; default factors)", "",
+                  f"- verdict: **{gap.verdict}** — {gap.reason} (a verdict here may be the "
+                  "twin's own model-form error)"]
     if gap_best:
         lines.append(f"- {gap_best['label']}: " + ", ".join(
             effect_param(k, v) for k, v in gap_best["params"].items()) +
@@ -149,9 +221,15 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         ("  after calibration: " + " ".join(f"{100 * sa['residual_rms'][c]:.3f}"
                                             for c in MEASURED)) if sa else
         f"  calibration not accepted: {outcome.reason}",
-        f"sim-to-real gap: {gap.verdict}" + (
-            f" ({gap_best['label']}, shrinkage {shrinkage_text(gap_best['shrinkage'])})" if gap_best
-            else ""),
+        (f"since the reference {ref}: " if ref is not None else
+         "sim-to-real gap (no reference): ") + gap.verdict + (
+            f" ({gap_best['label']}, " + ", ".join(effect_param(k, v) for k, v in
+                                                   gap_best["params"].items())
+            + f", shrinkage {shrinkage_text(gap_best['shrinkage'])})" if gap_best else ""),
+        *([f"  coverage: {gref['coverage']['outside']:.0%} of the rows outside the "
+           "reference's range"] if gref else []),
+        *([f"first warning against the reference: {warn['t_s']:.1f} s: "
+           + "; ".join(warn["texts"])] if warn else []),
         f"report: {report}"])
     return {"report": str(report), "bag": str(bag), "mode": mode, "before": sb, "after": sa,
             "calibration": {"accepted": outcome.accepted, "reason": outcome.reason,
@@ -159,5 +237,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                             "heldout_current": outcome.heldout_current,
                             "heldout_new": outcome.heldout_new},
             "gap": {"verdict": gap.verdict, "reason": gap.reason, "how_far": gap_best,
+                    "reference": str(ref) if ref is not None else None,
+                    "coverage": gref["coverage"] if gref else None,
                     "report": gap_files},
+            "first_warning": warn,
             "steady": steady_res, "files": maps_res["files"], "summary": summary}

@@ -242,22 +242,26 @@ def calibrate_on(paths: Sequence[str | Path], eng: Engine, opt: Options,
     return CorrectionFactors.from_mapping(r["factors"]), summ
 
 
-def learn_reference(paths: Sequence[str | Path], engine: Engine | None = None,
+def learn_reference(paths: Sequence[str | Path | BagData], engine: Engine | None = None,
                     factors: CorrectionFactors | None = None,
                     options: Options | None = None, namespace: str | None = None
                     ) -> Reference:
     """Calibrate on the references (unless ``factors`` are given) and learn the
-    discrepancy model on the calibrated twin's residuals of each (after ``settle_s``)."""
+    discrepancy model on the calibrated twin's residuals of each (after ``settle_s``).
+    A reference is a bag path or, with ``factors`` given, :class:`BagData` already read
+    (the calibrator's logged window)."""
     opt = options or Options()
     eng = engine if engine is not None else Engine()
     if factors is None:
-        factors, calib = calibrate_on(paths, eng, opt, namespace)
+        if any(isinstance(p, BagData) for p in paths):
+            raise InputError("a reference given as data needs its calibration (factors)")
+        factors, calib = calibrate_on(paths, eng, opt, namespace)  # type: ignore[arg-type]
     else:
         calib = {"method": "given correction", "factors": factors.as_dict()}
     refs = []
     ms: dict[str, list[float]] = {}
     for p in paths:
-        bag = load_bag(p, eng, namespace, mode=opt.mode)
+        bag = p if isinstance(p, BagData) else load_bag(p, eng, namespace, mode=opt.mode)
         spec = twin_spec(bag, widened(eng), factors, opt)
         _, _, ok, R = baseline(bag, spec)
         rows = ok & (bag.ty >= bag.ty[0] + opt.settle_s)
@@ -265,10 +269,11 @@ def learn_reference(paths: Sequence[str | Path], engine: Engine | None = None,
         for k, c in enumerate(bag.channels):
             ms.setdefault(c, []).append(float(np.mean(R[rows, k] ** 2)) if rows.any()
                                         else math.nan)
+    names = [p.source if isinstance(p, BagData) else str(p) for p in paths]
     try:
         disc = DM.learn(refs, refs[0][0].channels)
     except ValueError as exc:
-        raise InputError(f"reference {', '.join(str(p) for p in paths)}: {exc}") from exc
+        raise InputError(f"reference {', '.join(names)}: {exc}") from exc
     rms_ = {c: float(math.sqrt(np.nanmean(v))) for c, v in ms.items()}
     spectra: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     for bag, R, rows in refs:  # the longest reference's grid; the largest level
@@ -282,7 +287,7 @@ def learn_reference(paths: Sequence[str | Path], engine: Engine | None = None,
                     np.maximum(S, np.interp(f, f0, S0))
                 f = f0 if f0.size >= f.size else f
             spectra[c] = (f, S)
-    return Reference(sources=[str(p) for p in paths], factors=factors, calibration=calib,
+    return Reference(sources=names, factors=factors, calibration=calib,
                      discrepancy=disc, residual_rms=rms_, spectra=spectra)
 
 
