@@ -56,3 +56,8 @@
     signing_key: ""             # Ed25519 private key (gt-twin keygen; mode 0600); "" = unsigned records
     push: parameters            # parameters (12 correction.* in one atomic set) | record (signed record -> twin's calibration_record)
     unit_id: ""                 # unit named in the record's identity; "" = the target's namespace
+    # what changed since the last accepted reference (docs/calibrator.md "Diagnosis")
+    diagnose: true              # after each run: the newest window against the reference -> calibrator/diagnosis
+    diagnosis_window: 1800.0    # s of the newest data diagnosed
+    diagnosis_min_window: 600.0 # s of data since the reference a diagnosis needs
+    diagnosis_workers: 1        # processes of the candidate fits; 1 = the worker thread

@@ -52,7 +52,8 @@ class Ros:
         rclpy.init(context=self.ctx, domain_id=120 + next(_DOMAINS) % 90)
         self.executor = SingleThreadedExecutor(context=self.ctx)
         self.helper = rclpy.create_node("calibrator_test", context=self.ctx)
-        self.diagnostics: list[dict[str, str]] = []
+        self.diagnostics: list[dict[str, str]] = []  # the "<node>: calibration" statuses
+        self.diagnoses: list[dict[str, str]] = []  # the "<node>: diagnosis" statuses
         self.helper.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 50)
         self.executor.add_node(self.helper)
         self.nodes: list[Node] = []
@@ -62,7 +63,8 @@ class Ros:
             if "calibrator_node" in s.name:
                 d = {kv.key: kv.value for kv in s.values}
                 d.update(_level=str(s.level[0]), _message=s.message)
-                self.diagnostics.append(d)
+                (self.diagnoses if s.name.endswith(": diagnosis")
+                 else self.diagnostics).append(d)
 
     def add(self, node: Node) -> Node:
         self.nodes.append(node)
@@ -432,3 +434,96 @@ def test_unreadable_record_reported_on_diagnostics(ros, tmp_path):
     d = ros.diag(lambda d: d["result"] == "record_unreadable")
     assert int(d["_level"]) == 1 and "starting from defaults" in d["_message"]
     assert d["calibration_age_s"] == "unknown"
+
+
+# ---------------------------------------------------------------------- issue 10: diagnosis
+
+
+
+class DiagnosingFake(FakeRuntime):
+    """FakeRuntime whose diagnosis returns ``outcome`` (or raises it) and records its
+    arguments (the reference in force and its factors)."""
+
+    asked: list = []
+    outcome = None
+
+    def diagnose_newest(self, reference, factors=None):
+        DiagnosingFake.asked.append((reference, factors))
+        if isinstance(DiagnosingFake.outcome, Exception):
+            raise DiagnosingFake.outcome
+        return DiagnosingFake.outcome
+
+
+def test_diagnosis_after_a_run_is_latched_and_on_diagnostics(ros, tmp_path):
+    import json
+
+    import yaml
+    from std_msgs.msg import String
+
+    from gt_twin.calibration.runtime import DiagnosisOutcome
+    from gt_twin.nodes.calibrator_node import LATCHED
+    from gt_twin.twin.monitoring import WARN
+
+    ref = {"bags": str(tmp_path / "bags"), "namespace": None, "mode": "grid",
+           "start": 1.7e9, "end": 1.7e9 + 3600.0}
+    (tmp_path / "rec.yaml").write_text(yaml.safe_dump(
+        {"factors": TRUTH.as_dict(), "reference": ref}))  # the last accepted calibration
+    DiagnosingFake.asked = []
+    DiagnosingFake.outcome = DiagnosisOutcome(
+        "diagnosed", "compressor_fouling removes 100% of the systematic RMS", WARN,
+        verdict="compressor_fouling", effect="compressor_fouling",
+        params={"dW0": 0.0175, "dW_rate": 0.015}, shrinkage=1.0,
+        coverage={"outside": 0.0, "extrapolating": False},
+        window=(1.7e9 + 7200.0, 1.7e9 + 9000.0), reference=ref, wall_s=42.0, time=1.8e9)
+    kept = CalibrationOutcome(False, "not_better", "held-out error not better", TRUTH,
+                              1e-3, 2e-3, 9, 3, 12)
+    ros.add(StandInTwin(context=ros.ctx))
+    cal = ros.add(CalibratorNode(context=ros.ctx, parameter_overrides=overrides(tmp_path),
+                                 runtime_factory=lambda cfg, eng: DiagnosingFake(kept, cfg)))
+    assert cal.start_run("test")[0]
+    found: list = []
+
+    def diagnosed() -> bool:
+        found[:] = [d for d in ros.diagnoses if d.get("verdict") == "compressor_fouling"]
+        return bool(found)
+
+    assert ros.spin_until(diagnosed), ros.diagnoses[-1:]
+    d = found[-1]
+    assert int(d["_level"]) == WARN
+    assert d["_message"].startswith("likely compressor_fouling since the reference")
+    assert "dW0 = 1.750 %" in d["_message"] and d["fitted"].startswith("dW0 = 1.750 %")
+    assert d["outside_reference_range"] == "0%" and d["reference_bags"] == ref["bags"]
+    # the reference in force at the run's start and its accepted factors
+    assert DiagnosingFake.asked == [(ref, TRUTH)]
+    late: list = []  # subscribed after the diagnosis: the latched JSON still arrives
+    ros.helper.create_subscription(String, "/calibrator/diagnosis", late.append, LATCHED)
+    assert ros.spin_until(lambda: bool(late))
+    msg = json.loads(late[-1].data)
+    assert msg["verdict"] == "compressor_fouling" and msg["level"] == "WARN"
+    assert msg["params"] == {"dW0": 0.0175, "dW_rate": 0.015}
+    assert msg["window"] == {"start": 1.7e9 + 7200.0, "end": 1.7e9 + 9000.0}
+    assert msg["reference"] == ref and msg["coverage"]["outside"] == 0.0
+
+    # a diagnosis that blows up: one line on /diagnostics, the node keeps running
+    cal.wait_idle(10.0)
+    DiagnosingFake.outcome = RuntimeError("boom\nsecond line")
+    assert cal.start_run("test")[0]
+    assert ros.spin_until(lambda: any(x.get("code") == "failed" for x in ros.diagnoses))
+    bad = [x for x in ros.diagnoses if x.get("code") == "failed"][-1]
+    assert int(bad["_level"]) == WARN and "boom" in bad["_message"]
+    assert "Traceback" not in bad["_message"]
+
+
+def test_diagnosis_switched_off(ros, tmp_path):
+    kept = CalibrationOutcome(False, "not_better", "held-out error not better", TRUTH,
+                              1e-3, 2e-3, 9, 3, 12)
+    DiagnosingFake.asked = []
+    ros.add(StandInTwin(context=ros.ctx))
+    cal = ros.add(CalibratorNode(context=ros.ctx,
+                                 parameter_overrides=overrides(tmp_path, diagnose=False),
+                                 runtime_factory=lambda cfg, eng: DiagnosingFake(kept, cfg)))
+    assert cal.start_run("test")[0]
+    ros.diag(lambda d: d["result"] == "not_better" and d["state"] == "idle")
+    assert cal.wait_idle(10.0)
+    assert DiagnosingFake.asked == []
+    assert ros.spin_until(lambda: any("switched off" in x["_message"] for x in ros.diagnoses))

@@ -22,6 +22,7 @@ from gt_twin.calibration.runtime import (
     CalibratorConfig,
     CalibratorRuntime,
     factors_from_values,
+    reference_of_record,
     split_indices,
 )
 from gt_twin.calibration.synthetic import DEMO_TRUTH, make_synthetic_points
@@ -175,6 +176,11 @@ def test_accepts_better_calibration_and_writes_record(tmp_path, engine, shared_b
     # newest split: the held-out points are the last ones in time
     assert rec["heldout"]["ids"] == rec["data"]["point_ids"][-out.n_holdout:]
     assert out.wall_s > 0 and out.time > 1.7e9
+    # the window it was fitted on is the reference of the next diagnoses (plant time s)
+    assert rec["reference"] == {"bags": str(shared_bags), "namespace": None, "mode": "grid",
+                                "start": pytest.approx(tm[0]), "end": pytest.approx(tm[-1])}
+    ref, factors = reference_of_record(path)
+    assert ref == rec["reference"] and factors == out.factors
 
 
 def test_write_false_leaves_the_record_to_the_caller(tmp_path, engine, shared_bags, monkeypatch):

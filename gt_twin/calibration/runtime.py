@@ -8,7 +8,15 @@ or MIDBO, then the local polish) and compares the held-out error of the new fact
 that of the factors in use. It accepts only by the acceptance rule (:meth:`CalibratorConfig`
 ``min_improvement``, ``max_holdout_error``) and then writes the calibration record
 atomically. Every failure gives an outcome with ``accepted`` False, a ``code`` and a
-``reason``; ``run_once`` never raises. See docs/calibrator.md.
+``reason``; ``run_once`` never raises. An accepted record names its data window as the
+``reference`` (``{bags, namespace, mode, start, end}``, plant time s).
+
+:meth:`CalibratorRuntime.diagnose_newest` asks what changed since such a reference: the
+newest ``diagnosis_window`` s of the logged bags go through the gap diagnosis
+(:func:`gt_twin.gap.diagnosis.diagnose`) against the reference window, with the reference's
+accepted factors and its model-form (discrepancy) model (:func:`learn_reference`, cached
+per reference in the :class:`BagCache`). It never raises either: a
+:class:`DiagnosisOutcome` with a ``code`` and a one-line ``reason``. See docs/calibrator.md.
 """
 
 from __future__ import annotations
@@ -35,7 +43,7 @@ from gt_twin.calibration.points import (
 )
 from gt_twin.errors import BagError, ConfigError, InputError
 from gt_twin.model.correction import FACTOR_NAMES, CorrectionFactors
-from gt_twin.twin.monitoring import ERROR, OK, WARN
+from gt_twin.twin.monitoring import ERROR, LEVEL_NAMES, OK, WARN
 
 OPTIMIZERS = ("midbo", "dbo", "de")
 MODES = ("grid", "island")
@@ -82,6 +90,11 @@ class CalibratorConfig:
     engine_config: str = ""  # engine YAML ("" = packaged default)
     mode: str = "grid"  # grid: n in, T3 P3 T7 P7 Ngen compared; island: the paper's (n compared)
     prior: str = "map"  # MAP prior in the polish (docs/calibration.md); none: plain LSQ
+    # diagnosis of the newest window against the last accepted reference (diagnose_newest)
+    diagnose: bool = True
+    diagnosis_window: float = 1800.0  # s of the newest data diagnosed
+    diagnosis_min_window: float = 600.0  # s; less data since the reference: not diagnosed
+    diagnosis_workers: int = 1  # processes of the candidate fits (1: in the calling thread)
 
     def __post_init__(self) -> None:
         bad: list[str] = []
@@ -97,6 +110,17 @@ class CalibratorConfig:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 bad.append(f"{name}={v!r} must be a positive number")
+        for name in ("diagnosis_window", "diagnosis_min_window"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                bad.append(f"{name}={v!r} must be a positive number")
+        if (isinstance(self.diagnosis_window, (int, float))
+                and isinstance(self.diagnosis_min_window, (int, float))
+                and self.diagnosis_min_window > self.diagnosis_window):
+            bad.append(f"diagnosis_min_window={self.diagnosis_min_window} must not exceed "
+                       f"diagnosis_window={self.diagnosis_window}")
+        if not (isinstance(self.diagnosis_workers, int) and self.diagnosis_workers >= 1):
+            bad.append(f"diagnosis_workers={self.diagnosis_workers!r} must be >= 1")
         if not 0.0 <= self.min_improvement < 1.0:
             bad.append(f"min_improvement={self.min_improvement} must be in [0, 1)")
         if not 0.0 < self.holdout <= 0.5:
@@ -278,6 +302,7 @@ class BagCache:
     def __init__(self) -> None:
         self.files: dict[str, _FileEntry] = {}
         self.last: dict[str, int] = {}  # counts of the last run
+        self.reference: tuple[Any, Any] | None = None  # (key, learned gap Reference)
 
     def series(self, root: Path, namespace: str | None, window_s: float
                ) -> tuple[NamedSeries, NamedSeries, ReadReport]:
@@ -329,6 +354,40 @@ class BagCache:
         return (_concat([e.inputs for e in used if e.inputs is not None], PLANT_INPUTS),
                 _concat([e.meas for e in used if e.meas is not None], PLANT_MEASURED),
                 _merge_reports(reports, bag.skipped, bag.notes + _missing_files(bag)))
+
+    def between(self, root: Path, namespace: str | None, t0_s: float, t1_s: float
+                ) -> tuple[NamedSeries, NamedSeries, ReadReport]:
+        """Plant inputs and measurements stamped in [t0_s - MAX_INPUT_GAP_S, t1_s] (plant
+        time s) of the files under ``root`` (cached series reused; files whose summary lies
+        outside skipped unread; nothing is kept for the files read here)."""
+        from gt_twin.bagio.series import PLANT_INPUTS, PLANT_MEASURED
+
+        bag = open_bag(root)
+        lo, hi = int((t0_s - MAX_INPUT_GAP_S) * 1e9), int(t1_s * 1e9)
+        ins, ms, reports = [], [], []
+        for path in bag.files:
+            try:
+                st = path.stat()
+            except OSError:
+                continue
+            e = self.files.get(str(path))
+            if e is None or e.inputs is None or (e.size, e.mtime_ns) != (st.st_size,
+                                                                         st.st_mtime_ns):
+                rng = _summary_range(path)
+                if rng is not None and (rng[1] < lo or rng[0] > hi):
+                    continue
+                e = self._read_file(path, namespace, st)
+            if e.inputs is None or e.meas is None:
+                continue
+            if e.report is not None:
+                reports.append(e.report)
+            for src, dst in ((e.inputs, ins), (e.meas, ms)):
+                keep = (src.stamps_ns >= lo) & (src.stamps_ns <= hi)
+                if keep.any():
+                    dst.append(NamedSeries(src.stamps_ns[keep], src.names, src.values[keep],
+                                           {}, src.topic))
+        return (_concat(ins, PLANT_INPUTS), _concat(ms, PLANT_MEASURED),
+                _merge_reports(reports, bag.skipped, bag.notes))
 
     @staticmethod
     def _read_file(path: Path, namespace: str | None, st: Any) -> _FileEntry:
@@ -435,6 +494,93 @@ class CalibratorRuntime:
             merged["factors"] = current
             merged["record"] = None
         return CalibrationOutcome(**merged, wall_s=time.perf_counter() - wall0, time=t_start)
+
+    # ------------------------------------------------------------------ the diagnosis
+    def diagnose_newest(self, reference: Mapping[str, Any] | None,
+                        factors: CorrectionFactors | None = None) -> DiagnosisOutcome:
+        """Diagnose the newest ``diagnosis_window`` s of ``bag_path`` against the reference
+        window (a record's ``reference``) with its accepted ``factors`` (None: defaults).
+        When the reference lies in the same bags, only the data after its end are
+        diagnosed. Never raises (a bad bag: code ``failed``, a one-line reason)."""
+        cfg, t_start, wall0 = self.config, time.time(), time.perf_counter()
+        ref = dict(reference) if reference else None
+
+        def done(code: str, reason: str, **kw: Any) -> DiagnosisOutcome:
+            level = kw.pop("level", WARN if code == "failed" else OK)
+            return DiagnosisOutcome(code, reason, level, reference=ref, time=t_start,
+                                    wall_s=time.perf_counter() - wall0, **kw)
+
+        if not cfg.diagnose:
+            return done("disabled", "diagnosis switched off (diagnose false)")
+        if ref is None:
+            return done("no_reference", "no accepted calibration names a reference window "
+                        "yet; the next accepted run's window becomes the reference")
+        try:
+            return self._diagnose(ref, factors or CorrectionFactors(), done)
+        except Exception as exc:  # noqa: BLE001 - never a traceback on a bad bag
+            return done("failed", f"diagnosis not run: {_one_line(exc)}")
+
+    def _diagnose(self, ref: dict[str, Any], factors: CorrectionFactors, done: Any
+                  ) -> DiagnosisOutcome:
+        from gt_twin.gap.data import from_series
+        from gt_twin.gap.diagnosis import Options, diagnose, learn_reference
+
+        cfg = self.config
+        if str(ref.get("mode", cfg.mode)) != cfg.mode:
+            return done("failed", f"reference calibrated in {ref.get('mode')} mode, the "
+                        f"calibrator runs in {cfg.mode} mode")
+        root = Path(cfg.bag_path)
+        if not root.exists():
+            return done("failed", f"diagnosis not run: bag_path {root} does not exist")
+        try:
+            # the calibration's window too (a pure cache hit after a run; a shorter one would
+            # drop the cached series the next run needs)
+            inp, meas, _ = self.cache.series(root, cfg.namespace, max(
+                cfg.window, cfg.diagnosis_window) + cfg.steady_window)
+        except BagError as exc:
+            return done("failed", f"diagnosis not run: {_one_line(exc)}")
+        if not len(meas) or not len(inp):
+            return done("failed", f"diagnosis not run: {root} has no plant data")
+        end = float(meas.stamps_ns.max()) / 1e9
+        start = end - cfg.diagnosis_window
+        same = Path(str(ref["bags"])).resolve() == root.resolve()
+        if same:
+            start = max(start, float(ref["end"]))
+        if end - start < cfg.diagnosis_min_window:
+            return done("too_short", f"{max(end - start, 0.0):.0f} s of data since the "
+                        f"reference (ends {_iso_utc(float(ref['end']))}); "
+                        f"diagnosis_min_window is {cfg.diagnosis_min_window:g} s",
+                        window=(start, end))
+        opt = Options(mode=cfg.mode, workers=cfg.diagnosis_workers, seed=cfg.seed)
+        key = (str(ref["bags"]), ref.get("namespace"), float(ref["start"]),
+               float(ref["end"]), tuple(factors.to_array().tolist()), cfg.mode)
+        if self.cache.reference is not None and self.cache.reference[0] == key:
+            learned = self.cache.reference[1]
+        else:
+            r_in, r_meas, _ = self.cache.between(Path(str(ref["bags"])), ref.get("namespace"),
+                                                 float(ref["start"]), float(ref["end"]))
+            rbag = from_series(r_in, r_meas, self.engine, mode=cfg.mode,
+                               source=f"{ref['bags']} [{_iso_utc(float(ref['start']))} .. "
+                                      f"{_iso_utc(float(ref['end']))}]")
+            learned = learn_reference([rbag], self.engine, factors, opt)
+            self.cache.reference = (key, learned)
+        def since(x: NamedSeries, t_s: float) -> NamedSeries:
+            k = x.stamps_ns >= int(t_s * 1e9)
+            return NamedSeries(x.stamps_ns[k], x.names, x.values[k], {}, x.topic)
+
+        bag = from_series(since(inp, start - MAX_INPUT_GAP_S), since(meas, start),
+                          self.engine, mode=cfg.mode,
+                          source=f"{root} [{_iso_utc(start)} .. {_iso_utc(end)}]")
+        d = diagnose(bag, self.engine, factors, opt, reference=learned)
+        best = d.how_far()
+        cov = (d.reference or {}).get("coverage") or {}
+        cover = {"outside": cov.get("outside"), "extrapolating": cov.get("extrapolating"),
+                 **{k: v for k, v in cov.items() if k.startswith("outside_")}}
+        return done("diagnosed", d.reason, verdict=d.verdict,
+                    level=diagnosis_level(d.verdict, bool(cov.get("extrapolating"))),
+                    effect=best.get("label"), params=dict(best.get("params") or {}) or None,
+                    shrinkage=best.get("shrinkage"), alternatives=tuple(d.alternatives),
+                    coverage=cover, window=(float(bag.origin_ns / 1e9 + bag.ty[0]), end))
 
     def write_record(self, outcome: CalibrationOutcome,
                      extra: Mapping[str, Any] | None = None) -> Path:
@@ -612,9 +758,93 @@ class CalibratorRuntime:
         record["acceptance"] = {"min_improvement": cfg.min_improvement,
                                 "max_holdout_error": cfg.max_holdout_error}
         record["previous_factors"] = current.as_dict()
+        window = ctx.get("data_window")
+        if window:  # the window this calibration was fitted on: the next diagnoses' reference
+            record["reference"] = {"bags": str(cfg.bag_path), "namespace": cfg.namespace,
+                                   "mode": cfg.mode, "start": float(window[0]),
+                                   "end": float(window[1])}
         record["read_report"] = report.as_dict()
         record["created"] = datetime.now(timezone.utc).isoformat(timespec="seconds")
         return record
+
+
+# ---------------------------------------------------------------------- the diagnosis
+# verdict of the newest window -> diagnostic level (docs/calibrator.md "Diagnosis"): nothing
+# changed since the reference (none / model_form) is OK; a library effect named is WARN (the
+# unit changed in a known way: a wash, a sensor check); a change no library effect explains is
+# ERROR (the twin's predictions are not to be trusted for this unit until someone looks),
+# WARN instead when the window lies outside the reference's range (then the reference, not
+# the unit, is the likely cause). A diagnosis that could not run is WARN; skipped (switched
+# off, no reference yet, too little data since it) is OK.
+DIAGNOSIS_CODES = ("diagnosed", "disabled", "no_reference", "too_short", "failed")
+
+
+@dataclass(frozen=True)
+class DiagnosisOutcome:
+    """Result of :meth:`CalibratorRuntime.diagnose_newest` (plant times in UTC epoch s)."""
+
+    code: str  # one of DIAGNOSIS_CODES
+    reason: str
+    level: int = OK
+    verdict: str | None = None  # none | model_form | <effect> | unexplained
+    effect: str | None = None  # the named effect's label (e.g. compressor_fouling)
+    params: dict[str, float] | None = None  # its fitted magnitudes (SI / fractions)
+    shrinkage: float | None = None  # held-out systematic residual removed (fraction)
+    alternatives: tuple[str, ...] = ()  # effects the data do not tell apart from it
+    coverage: dict[str, Any] | None = None  # rows outside the reference's range, ...
+    window: tuple[float, float] | None = None  # the diagnosed data
+    reference: dict[str, Any] | None = None  # {bags, namespace, mode, start, end}
+    wall_s: float = 0.0
+    time: float = 0.0  # start of the diagnosis, UTC epoch s
+
+    def as_dict(self) -> dict[str, Any]:
+        """The JSON of ``calibrator/diagnosis`` (docs/calibrator.md)."""
+        def fin(x: Any) -> Any:
+            return x if not isinstance(x, float) or math.isfinite(x) else None
+
+        return {"code": self.code, "level": LEVEL_NAMES[self.level], "verdict": self.verdict,
+                "reason": self.reason, "effect": self.effect,
+                "params": {k: fin(v) for k, v in (self.params or {}).items()} or None,
+                "shrinkage": fin(self.shrinkage), "alternatives": list(self.alternatives),
+                "coverage": self.coverage,
+                "window": ({"start": self.window[0], "end": self.window[1]}
+                           if self.window else None),
+                "reference": self.reference, "wall_s": round(self.wall_s, 3),
+                "time": _iso_utc(self.time)}
+
+
+def _iso_utc(t: float) -> str:
+    return datetime.fromtimestamp(t, timezone.utc).isoformat(timespec="seconds") if t else ""
+
+
+def diagnosis_level(verdict: str, extrapolating: bool) -> int:
+    """Diagnostic level of a verdict (see DIAGNOSIS_CODES' comment)."""
+    if verdict in ("none", "model_form"):
+        return OK
+    if verdict == "unexplained":
+        return WARN if extrapolating else ERROR
+    return WARN
+
+
+def reference_of_record(path: str | Path) -> tuple[dict[str, Any], CorrectionFactors] | None:
+    """(reference window, its accepted factors) named by a calibration record, or None when
+    there is no record or it names no reference (e.g. one of ``gt-twin calibrate``)."""
+    import yaml
+
+    try:
+        data = yaml.safe_load(Path(path).read_text())
+        ref = data.get("reference") if isinstance(data, dict) else None
+        if not isinstance(ref, dict) or not {"bags", "start", "end"} <= set(ref):
+            return None
+        ref = {**ref, "start": float(ref["start"]), "end": float(ref["end"])}
+        return ref, CorrectionFactors.load(path)
+    except (OSError, yaml.YAMLError, UnicodeDecodeError, ValueError, TypeError,
+            InputError, ConfigError):
+        return None
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(f"{type(exc).__name__}: {exc}".split())[:400]
 
 
 def factors_from_values(values: Mapping[str, float]) -> CorrectionFactors:

@@ -10,6 +10,13 @@ the twin's latched ``twin/correction`` shows them, and only then writes the cali
 record. The outcome of the last run: ``calibrator/status`` (latched
 diagnostic_msgs/DiagnosticStatus) and ``/diagnostics``.
 
+After each run (accepted or not; ``diagnose`` true) the same worker thread diagnoses the
+newest ``diagnosis_window`` s against the last accepted reference (the window the record in
+force at the run's start was fitted on, with its factors):
+:meth:`CalibratorRuntime.diagnose_newest`; the verdict goes to ``calibrator/diagnosis``
+(latched std_msgs/String, JSON) and to a second status ``<node>: diagnosis`` on
+``/diagnostics``. The next run waits until the diagnosis is done.
+
 A managed (lifecycle) node: ``configure`` loads the engine and reads the calibration record
 and creates the clients of the twin, ``activate`` starts the run timer and lets
 ``~/recalibrate`` start runs (refused otherwise), ``deactivate`` stops them (a run in
@@ -20,6 +27,7 @@ progress finishes but pushes nothing), ``cleanup`` releases the engine and the b
 from __future__ import annotations
 
 import contextlib
+import json
 import math
 import threading
 import time
@@ -49,6 +57,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.qos_overriding_options import QoSOverridingOptions
 from rclpy.validate_topic_name import validate_topic_name
 from sensor_msgs.msg import JointState
+from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from gt_twin.calibration.runtime import (
@@ -61,8 +70,10 @@ from gt_twin.calibration.runtime import (
     CalibrationOutcome,
     CalibratorConfig,
     CalibratorRuntime,
+    DiagnosisOutcome,
     factors_from_values,
     loss_note,
+    reference_of_record,
 )
 from gt_twin.errors import ConfigError, GtTwinError, InputError
 from gt_twin.model.correction import FACTOR_NAMES, CorrectionFactors
@@ -125,6 +136,14 @@ PARAMETERS: dict[str, tuple[Any, int, str, tuple[float, float] | None]] = {
              "calibration_record; for a twin with factor_source signed_records)", None),
     "unit_id": ("", _S, "unit named in the record's identity; '' the target's namespace "
                 "(twin_node's unit_id rule)", None),
+    # what changed since the last accepted reference (docs/calibrator.md "Diagnosis")
+    "diagnose": (True, _B, "after each run diagnose the newest window against the last "
+                 "accepted reference (calibrator/diagnosis); false: off", None),
+    "diagnosis_window": (1800.0, _D, "s of the newest data diagnosed", (1.0, BIG)),
+    "diagnosis_min_window": (600.0, _D, "s of data since the reference a diagnosis needs",
+                             (1.0, BIG)),
+    "diagnosis_workers": (1, _I, "processes of the diagnosis's candidate fits (1: the "
+                          "worker thread)", (1, 64)),
 }
 for _ch in CHANNELS:
     PARAMETERS[f"steady_tol.{_ch}"] = (
@@ -134,7 +153,8 @@ _CONFIG_KEYS = ("window", "allow_truncated", "steady_window", "steady_min_sample
                 "min_points", "max_points", "holdout", "split", "split_seed", "optimizer",
                 "iters", "pop", "runs", "seed", "polish", "min_improvement",
                 "max_holdout_error", "record_path", "engine_config", "bag_path", "mode",
-                "prior")
+                "prior", "diagnose", "diagnosis_window", "diagnosis_min_window",
+                "diagnosis_workers")
 
 
 def _descriptor(name: str, ptype: int, text: str, rng: tuple[float, float] | None
@@ -250,6 +270,8 @@ class CalibratorNode(LifecycleNode):
         self._runs = 0
         self._last = RunStatus()  # the last finished run
         self._active: RunStatus | None = None  # the run in progress
+        self._diag: DiagnosisOutcome | None = None  # the last diagnosis of the newest window
+        self._diag_run = 0  # the run whose diagnosis is in progress (0: none)
         self._closing = False
         self._calibrated_at: float | None = None
         self.configure_error = ""
@@ -263,6 +285,9 @@ class CalibratorNode(LifecycleNode):
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", qos)
         self._status_pub = self.create_publisher(
             DiagnosticStatus, "calibrator/status", LATCHED,
+            qos_overriding_options=QoSOverridingOptions.with_default_policies())
+        self._diag_json_pub = self.create_publisher(
+            String, "calibrator/diagnosis", LATCHED,
             qos_overriding_options=QoSOverridingOptions.with_default_policies())
         self.create_service(Trigger, "~/recalibrate", self._on_recalibrate)
         self._get_client = self._set_client = None
@@ -452,9 +477,10 @@ class CalibratorNode(LifecycleNode):
                            "it through ~/change_state")
         with self._lock:
             active = self._active
-            if self.busy and active is not None:
+            if (self.busy and active is not None) or self._diag_run:
                 msg = (f"busy: run {active.run} ({active.trigger}) in progress since "
-                       f"{_iso(active.started)}")
+                       f"{_iso(active.started)}" if active is not None else
+                       f"busy: diagnosing the newest window after run {self._diag_run}")
                 self.get_logger().debug(f"{trigger} request ignored, {msg}")
                 return False, msg
             try:
@@ -490,7 +516,10 @@ class CalibratorNode(LifecycleNode):
 
     def _work(self, status: RunStatus, cfg: CalibratorConfig, target: str,
               timeout: float, verify_timeout: float) -> None:
-        """Worker thread: current factors -> runtime -> push -> record -> status."""
+        """Worker thread: current factors -> runtime -> push -> record -> status, then the
+        diagnosis of the newest window against the reference in force at the start."""
+        prior = reference_of_record(cfg.record_path) if cfg.diagnose else None
+        runtime: CalibratorRuntime | None = None
         try:
             current, why = self._fetch_current(timeout)
             if current is None:
@@ -514,6 +543,7 @@ class CalibratorNode(LifecycleNode):
         status = replace(status, finished=time.time())
         with self._lock:
             self._last, self._active = status, None
+            self._diag_run = status.run if cfg.diagnose else 0
         if self._closing:
             return
         log = {OK: self.get_logger().info, ERROR: self.get_logger().error}.get(
@@ -522,6 +552,38 @@ class CalibratorNode(LifecycleNode):
         with contextlib.suppress(Exception):  # the node may be destroyed meanwhile
             self.publish_diagnostics()
             self._publish_status()
+        if cfg.diagnose:
+            self._diagnose(runtime if runtime is not None else self._runtime(cfg), prior,
+                           status)
+
+    def _diagnose(self, runtime: CalibratorRuntime,
+                  prior: tuple[dict[str, Any], CorrectionFactors] | None,
+                  status: RunStatus) -> None:
+        """Worker thread: the diagnosis of the newest window; publishes its verdict."""
+        try:
+            try:
+                out = runtime.diagnose_newest(*(prior or (None, None)))
+            except Exception as exc:  # noqa: BLE001 - a stub runtime; never a traceback
+                out = DiagnosisOutcome("failed", f"diagnosis not run: {type(exc).__name__}: "
+                                       f"{exc}", WARN, time=time.time())
+            if out.code == "no_reference" and status.applied:
+                out = replace(out, reason=f"run {status.run} is the first accepted "
+                              "calibration with a reference: its window is the reference "
+                              "from now on; the next run diagnoses against it")
+            with self._lock:
+                self._diag = out
+        finally:
+            with self._lock:
+                self._diag_run = 0
+        if self._closing:
+            return
+        log = {OK: self.get_logger().info, ERROR: self.get_logger().error}.get(
+            out.level, self.get_logger().warning)
+        log(f"diagnosis after run {status.run}: {out.verdict or out.code}: {out.reason}")
+        with contextlib.suppress(Exception):  # the node may be destroyed meanwhile
+            self._diag_json_pub.publish(String(data=json.dumps(out.as_dict(),
+                                                               allow_nan=False)))
+            self.publish_diagnostics()
 
     def _runtime(self, cfg: CalibratorConfig) -> CalibratorRuntime:
         engine = self._engine[1] if self._engine and self._engine[0] == cfg.engine_config \
@@ -818,9 +880,55 @@ class CalibratorNode(LifecycleNode):
                                 message=message, hardware_id=self._hardware_id(),
                                 values=[KeyValue(key=k, value=v) for k, v in kv.items()])
 
+    def _diagnosis_status(self) -> DiagnosticStatus:
+        """The last diagnosis of the newest window (or the one running) as a status."""
+        from gt_twin.units import effect_param, shrinkage_text
+
+        with self._lock:
+            d, running = self._diag, self._diag_run
+        name = f"{self.get_fully_qualified_name()}: diagnosis"
+        hw = self._hardware_id()
+        if d is None:
+            on = bool(self.get_parameter("diagnose").value)
+            msg = (f"diagnosing the newest window after run {running}" if running else
+                   "no diagnosis yet (after the next run)" if on else
+                   "diagnosis switched off (diagnose false)")
+            return DiagnosticStatus(level=bytes([OK]), name=name, message=msg, hardware_id=hw,
+                                    values=[KeyValue(key="state", value="running" if running
+                                                     else "idle")])
+        ref, win, cov = d.reference or {}, d.window or (math.nan, math.nan), d.coverage or {}
+        params = ", ".join(effect_param(k, v) for k, v in (d.params or {}).items())
+        if d.code != "diagnosed":
+            msg = d.reason
+        elif d.verdict in ("none", "model_form"):
+            msg = f"{d.verdict}: no change since the reference ({d.reason})"
+        elif d.verdict == "unexplained":
+            msg = f"unexplained change since the reference: {d.reason}"
+        else:
+            msg = (f"likely {d.verdict} since the reference ({params}; "
+                   f"{shrinkage_text(d.shrinkage)} of the change explained)")
+        kv = {"state": "running" if running else "idle", "code": d.code,
+              "verdict": d.verdict or "", "effect": d.effect or "", "fitted": params,
+              "shrinkage": shrinkage_text(d.shrinkage) if d.shrinkage is not None else "",
+              "alternatives": ", ".join(d.alternatives),
+              "outside_reference_range": (f"{cov['outside']:.0%}" if isinstance(
+                  cov.get("outside"), float) else ""),
+              "window_start": _iso(win[0]) if math.isfinite(win[0]) else "",
+              "window_end": _iso(win[1]) if math.isfinite(win[1]) else "",
+              "reference_bags": str(ref.get("bags", "")),
+              "reference_start": _iso(float(ref.get("start") or 0.0)),
+              "reference_end": _iso(float(ref.get("end") or 0.0)),
+              "diagnosed_at": _iso(d.time), "wall_s": f"{d.wall_s:.1f}", "reason": d.reason}
+        if running:
+            msg = f"diagnosing the newest window after run {running}; last: {msg}"
+        return DiagnosticStatus(level=bytes([d.level]), name=name, message=msg,
+                                hardware_id=hw,
+                                values=[KeyValue(key=k, value=v) for k, v in kv.items()])
+
     def publish_diagnostics(self) -> None:
-        """Publish one DiagnosticStatus describing the last (or running) run."""
-        msg = DiagnosticArray(status=[self._status()])
+        """Publish the DiagnosticStatus of the last (or running) run and of the last
+        diagnosis of the newest window."""
+        msg = DiagnosticArray(status=[self._status(), self._diagnosis_status()])
         msg.header.stamp = Clock(clock_type=ClockType.SYSTEM_TIME).now().to_msg()
         self._diag_pub.publish(msg)
 

@@ -59,6 +59,7 @@ from gt_twin.model.layout import P_INDEX
 from gt_twin.nodes.lifecycle import guard_change_state, lifecycle_state, reported_state
 from gt_twin.security import publishers as sec_pub
 from gt_twin.security import signing as sec
+from gt_twin.twin.likely_effect import LikelyEffect
 from gt_twin.twin.monitoring import ERROR, OK, STALE, WARN, DetectorConfig
 from gt_twin.twin.reference_monitor import alarms_message, learn_for_runtime, relearn_request
 from gt_twin.twin.runtime import (
@@ -201,8 +202,12 @@ class TwinNode(LifecycleNode):
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", OUTPUT_QOS)
         # reference detectors (docs/monitoring.md): latched alarms, operator re-learn
         self._alarms_pub = self.create_publisher(String, "twin/alarms", LATCHED_QOS)
-        self._alarms_version = -1
+        self._alarms_version: Any = -1
         self.create_service(Trigger, "~/relearn", self._on_relearn)
+        # the calibrator's diagnosis names the likely effect behind active alarms (issue 15)
+        self._likely = LikelyEffect()
+        self.create_subscription(String, "calibrator/diagnosis", self._on_diagnosis,
+                                 LATCHED_QOS)
         self._reverting = False
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._post_set_parameters)
@@ -694,6 +699,12 @@ class TwinNode(LifecycleNode):
         self.get_logger().info(f"relearn: {text}")
         return response
 
+    def _on_diagnosis(self, msg: String) -> None:
+        """``calibrator/diagnosis``: keep the likely effect it names (or none)."""
+        why = self._likely.update(msg.data)
+        if why:
+            self.get_logger().warning(why)
+
     def _on_timer(self) -> None:
         msg = DiagnosticArray()
         msg.header.stamp = self._wall.now().to_msg()
@@ -704,13 +715,15 @@ class TwinNode(LifecycleNode):
             self._diag_pub.publish(msg)
             return
         now = time.monotonic()
-        msg.status = [diagnostic_status(d) for d in rt.diagnostics(now)] + [
+        diags = self._likely.annotate(rt.diagnostics(now), rt.monitor, rt.name)
+        msg.status = [diagnostic_status(d) for d in diags] + [
             self._qos_status(), self._security_status(now)]
         self._diag_pub.publish(msg)
         alarms = alarms_message(rt.monitor, rt.name, rt.hardware_id)
-        if alarms is not None and alarms[0] != self._alarms_version:
-            self._alarms_version = alarms[0]
-            self._alarms_pub.publish(String(data=alarms[1]))
+        if alarms is not None and (alarms[0], self._likely.version) != self._alarms_version:
+            self._alarms_version = (alarms[0], self._likely.version)
+            self._alarms_pub.publish(String(data=self._likely.alarms_json(alarms[1],
+                                                                          rt.monitor)))
         age = rt.input_age(now)
         stale = rt.trimmed and (age is None or age > rt.config.stale_timeout)
         if stale and not self._was_stale:

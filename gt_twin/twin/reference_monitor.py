@@ -598,6 +598,11 @@ class ReferenceMonitor:
         """Times in alarms count from this stamp (the replay's first plant stamp)."""
         self._start_ns = int(start_ns)
 
+    @property
+    def origin_s(self) -> float | None:
+        """Plant time (UTC epoch s) the alarms' times count from (None before any)."""
+        return self._start_ns / 1e9 if self._start_ns is not None else self._t0
+
     def _t_rel(self, t: float) -> float:
         if self._start_ns is not None:
             return t - self._start_ns / 1e9
