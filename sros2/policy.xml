@@ -20,6 +20,7 @@
           <topics subscribe="ALLOW">
             <topic>plant/inputs</topic>
             <topic>plant/measurements</topic>
+            <topic>calibrator/diagnosis</topic>
             <topic>/clock</topic>
           </topics>
           <topics publish="ALLOW">
@@ -60,6 +61,7 @@
           </topics>
           <topics publish="ALLOW">
             <topic>calibrator/status</topic>
+            <topic>calibrator/diagnosis</topic>
             <topic>/diagnostics</topic>
             <topic>/rosout</topic>
             <topic>/parameter_events</topic>
@@ -141,6 +143,7 @@
             <topic>twin/state</topic>
             <topic>twin/correction</topic>
             <topic>calibrator/status</topic>
+            <topic>calibrator/diagnosis</topic>
             <topic>twin/alarms</topic>
             <topic>/diagnostics</topic>
           </topics>
