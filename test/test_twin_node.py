@@ -529,3 +529,51 @@ def test_sigint_at_any_moment_of_start_up_exits_cleanly():
         text = "".join(lines)
         assert p.returncode == 0, (wait_for, p.returncode, text[-2000:])
         assert "Traceback" not in text and "RCLError" not in text, text[-2000:]
+
+
+def test_likely_effect_of_the_calibrators_diagnosis_on_an_active_alarm(ros):
+    """calibrator/diagnosis (latched JSON) -> the T7 alarm's /diagnostics message and its
+    twin/alarms entry name the effect (the alarm is set by hand on a learning monitor)."""
+    import json
+
+    from std_msgs.msg import String
+
+    from gt_twin.twin.monitoring import WARN
+
+    ctx, ex, nodes = ros
+    twin = TwinNode(context=ctx, namespace="/unit1", parameter_overrides=FAST)
+    nodes.append(twin)
+    mon = twin.runtime.use_reference(None)
+    t0 = 1.7e9  # plant time (s) the alarm times count from
+    mon.set_origin(int(t0 * 1e9))
+    mon.alarms.set("T7", WARN, 100.0, "ewma", 1.6, "K")  # active since t0 + 100 s
+    tester = rclpy.create_node("tester", context=ctx, namespace="/unit1")
+    nodes.append(tester)
+    alarms: list = []
+    tester.create_subscription(String, "twin/alarms", alarms.append, LATCHED_QOS)
+    diag: list = []
+    tester.create_subscription(DiagnosticArray, "/diagnostics", diag.append, OUTPUT_QOS)
+    pub = tester.create_publisher(String, "calibrator/diagnosis", LATCHED_QOS)
+    for n in (twin, tester):
+        ex.add_node(n)
+    pub.publish(String(data=json.dumps({
+        "code": "diagnosed", "verdict": "compressor_fouling", "effect": "compressor_fouling",
+        "params": {"dW0": 0.0175, "dW_rate": 0.015}, "shrinkage": 1.0,
+        "window": {"start": t0, "end": t0 + 600.0}, "reference": None})))
+
+    def t7() -> str:
+        for arr in reversed(diag):
+            for st in arr.status:
+                if st.name == "/unit1/twin_node: residual T7":
+                    return st.message
+        return ""
+
+    spin_until(ex, lambda: "likely effect: compressor_fouling" in t7(), 10.0, "the effect")
+    assert "dW0 = 1.750 %" in t7()
+
+    def entry() -> dict:
+        body = json.loads(alarms[-1].data) if alarms else {"active": []}
+        return next((a for a in body["active"] if a["source"] == "T7"), {})
+
+    spin_until(ex, lambda: bool(entry().get("likely_effect")), 10.0, "twin/alarms")
+    assert entry()["likely_effect"]["effect"] == "compressor_fouling"

@@ -3,8 +3,10 @@
 Subscribes ``plant/inputs`` and ``plant/measurements`` (sensor_msgs/JointState), publishes
 ``twin/measurements``, ``twin/residuals``, ``twin/state``, ``twin/correction`` (transient
 local) and ``/diagnostics``; all logic lives in :class:`gt_twin.twin.runtime.TwinRuntime`,
-which the in-process ``gt-twin replay`` runs too. Topic names are relative, so one twin per
-unit runs under its namespace::
+which the in-process ``gt-twin replay`` runs too. It also subscribes the calibrator's
+latched ``calibrator/diagnosis`` and names its effect on the active alarms that overlap the
+diagnosed window (:mod:`gt_twin.twin.likely_effect`). Topic names are relative, so one twin
+per unit runs under its namespace::
 
     ros2 run gt_twin twin_node --ros-args -r __ns:=/unit1 --params-file config/twin.yaml
 
