@@ -510,8 +510,8 @@ def test_diagnosis_after_a_run_is_latched_and_on_diagnostics(ros, tmp_path):
     assert cal.start_run("test")[0]
     assert ros.spin_until(lambda: any(x.get("code") == "failed" for x in ros.diagnoses))
     bad = [x for x in ros.diagnoses if x.get("code") == "failed"][-1]
-    assert int(bad["_level"]) == WARN and "boom" in bad["_message"]
-    assert "Traceback" not in bad["_message"]
+    assert int(bad["_level"]) == WARN and "boom second line" in bad["_message"]
+    assert "Traceback" not in bad["_message"] and "\n" not in bad["_message"]
 
 
 def test_diagnosis_switched_off(ros, tmp_path):

@@ -518,7 +518,7 @@ class CalibratorRuntime:
         try:
             return self._diagnose(ref, factors or CorrectionFactors(), done)
         except Exception as exc:  # noqa: BLE001 - never a traceback on a bad bag
-            return done("failed", f"diagnosis not run: {_one_line(exc)}")
+            return done("failed", f"diagnosis not run: {one_line(exc)}")
 
     def _diagnose(self, ref: dict[str, Any], factors: CorrectionFactors, done: Any
                   ) -> DiagnosisOutcome:
@@ -538,7 +538,7 @@ class CalibratorRuntime:
             inp, meas, _ = self.cache.series(root, cfg.namespace, max(
                 cfg.window, cfg.diagnosis_window) + cfg.steady_window)
         except BagError as exc:
-            return done("failed", f"diagnosis not run: {_one_line(exc)}")
+            return done("failed", f"diagnosis not run: {one_line(exc)}")
         if not len(meas) or not len(inp):
             return done("failed", f"diagnosis not run: {root} has no plant data")
         end = float(meas.stamps_ns.max()) / 1e9
@@ -843,7 +843,8 @@ def reference_of_record(path: str | Path) -> tuple[dict[str, Any], CorrectionFac
         return None
 
 
-def _one_line(exc: BaseException) -> str:
+def one_line(exc: BaseException) -> str:
+    """``Type: message`` on one line (at most 400 characters)."""
     return " ".join(f"{type(exc).__name__}: {exc}".split())[:400]
 
 

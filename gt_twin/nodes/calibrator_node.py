@@ -73,6 +73,7 @@ from gt_twin.calibration.runtime import (
     DiagnosisOutcome,
     factors_from_values,
     loss_note,
+    one_line,
     reference_of_record,
 )
 from gt_twin.errors import ConfigError, GtTwinError, InputError
@@ -546,15 +547,17 @@ class CalibratorNode(LifecycleNode):
             self._diag_run = status.run if cfg.diagnose else 0
         if self._closing:
             return
-        log = {OK: self.get_logger().info, ERROR: self.get_logger().error}.get(
-            status.level, self.get_logger().warning)
-        log(f"run {status.run}: {status.code}: {status.reason}")
+        self._log(status.level, f"run {status.run}: {status.code}: {status.reason}")
         with contextlib.suppress(Exception):  # the node may be destroyed meanwhile
             self.publish_diagnostics()
             self._publish_status()
         if cfg.diagnose:
             self._diagnose(runtime if runtime is not None else self._runtime(cfg), prior,
                            status)
+
+    def _log(self, level: int, text: str) -> None:
+        {OK: self.get_logger().info, ERROR: self.get_logger().error}.get(
+            level, self.get_logger().warning)(text)
 
     def _diagnose(self, runtime: CalibratorRuntime,
                   prior: tuple[dict[str, Any], CorrectionFactors] | None,
@@ -564,8 +567,8 @@ class CalibratorNode(LifecycleNode):
             try:
                 out = runtime.diagnose_newest(*(prior or (None, None)))
             except Exception as exc:  # noqa: BLE001 - a stub runtime; never a traceback
-                out = DiagnosisOutcome("failed", f"diagnosis not run: {type(exc).__name__}: "
-                                       f"{exc}", WARN, time=time.time())
+                out = DiagnosisOutcome("failed", f"diagnosis not run: {one_line(exc)}", WARN,
+                                       time=time.time())
             if out.code == "no_reference" and status.applied:
                 out = replace(out, reason=f"run {status.run} is the first accepted "
                               "calibration with a reference: its window is the reference "
@@ -577,9 +580,8 @@ class CalibratorNode(LifecycleNode):
                 self._diag_run = 0
         if self._closing:
             return
-        log = {OK: self.get_logger().info, ERROR: self.get_logger().error}.get(
-            out.level, self.get_logger().warning)
-        log(f"diagnosis after run {status.run}: {out.verdict or out.code}: {out.reason}")
+        self._log(out.level, f"diagnosis after run {status.run}: {out.verdict or out.code}: "
+                             f"{out.reason}")
         with contextlib.suppress(Exception):  # the node may be destroyed meanwhile
             self._diag_json_pub.publish(String(data=json.dumps(out.as_dict(),
                                                                allow_nan=False)))
