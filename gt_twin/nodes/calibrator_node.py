@@ -556,8 +556,13 @@ class CalibratorNode(LifecycleNode):
                            status)
 
     def _log(self, level: int, text: str) -> None:
-        {OK: self.get_logger().info, ERROR: self.get_logger().error}.get(
-            level, self.get_logger().warning)(text)
+        # one call site per severity (rclpy fixes a call site's severity at its first call)
+        if level == OK:
+            self.get_logger().info(text)
+        elif level == ERROR:
+            self.get_logger().error(text)
+        else:
+            self.get_logger().warning(text)
 
     def _diagnose(self, runtime: CalibratorRuntime,
                   prior: tuple[dict[str, Any], CorrectionFactors] | None,
