@@ -195,8 +195,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             lines.append("- fault warnings against the reference: none raised")
     else:
         lines += ["", "## Sim-to-real gap (no reference; default factors)", "",
-                  f"- verdict: **{gap.verdict}** — {gap.reason} (a verdict here may be the "
-                  "twin's own model-form error)"]
+                  f"- verdict: **{gap.verdict}** — {gap.reason}"]  # says: no reference
     if gap_best:
         lines.append(f"- {gap_best['label']}: " + ", ".join(
             effect_param(k, v) for k, v in gap_best["params"].items()) +
