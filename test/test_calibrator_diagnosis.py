@@ -68,6 +68,16 @@ def test_newest_window_against_the_reference_names_the_fouling(log):
     assert msg["window"]["end"] == pytest.approx(end) and msg["reference"]["bags"] == ref["bags"]
 
 
+def test_nothing_changed_is_ok(tmp_path):
+    """The newest 600 s of the reference day itself (logged in another folder, so not cut
+    at the reference's end): nothing changed, no effect named, level OK."""
+    shutil.copytree(BAGS / "case_a_ref", tmp_path / "bags" / "case_a_ref")
+    out = rt(tmp_path / "bags").diagnose_newest(window_of(BAGS / "case_a_ref"), None)
+    assert out.code == "diagnosed", out.reason
+    assert out.verdict in ("none", "model_form"), out.reason
+    assert out.level == OK and out.effect is None
+
+
 def test_same_bags_only_the_data_after_the_reference(log):
     """The reference window lies in the logged bags: only what came after it counts."""
     ref = window_of(log / "case_a")
