@@ -38,6 +38,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from gt_twin.gap.benchmark import span_load_program  # noqa: E402
 from gt_twin.gap.data import from_series  # noqa: E402
 from gt_twin.gap.twin import TwinSpec, at_measurements, run_twin, widened  # noqa: E402
 from gt_twin.model.correction import CorrectionFactors  # noqa: E402
@@ -52,10 +53,10 @@ SETTLE_S = 60.0  # s after the twin's first trim not used
 
 
 def _day_seed(unit: int, k: int, t0_ref: float, season_k: float, profile: str) -> int:
-    """The first seed from unit*1000 + 100 + 10 k whose mean ambient is within season_k."""
+    """The first seed from unit*1000 + 100 + 10 k whose day-mean ambient is within season_k."""
     s = unit * 1000 + 100 + 10 * k
     while True:
-        p = make_profile(profile, 3600.0, s, 60.0)
+        p = make_profile(profile, 86400.0, s, 60.0)
         if abs(float(np.mean(p.T0)) - t0_ref) <= season_k:
             return s
         s += 1
@@ -67,11 +68,44 @@ def _simulate(unit: int, profile: str, seconds: float, seed: int, args, effects=
     return from_series(run.inputs, run.measurements, Engine(), mode="grid")
 
 
+def _span_day(unit: int, seconds: float, seed: int, args):
+    """A healthy reference day spanning the unit's operation: the ``mixed`` profile's day
+    (ambient, grid) with the load program of the gap benchmark's spanning reference
+    (:func:`gt_twin.gap.benchmark.span_load_program`: holds, ramps at 5-15 MW/min and
+    1 MW/s set-point steps, aimed alternately at both ends of ``--span-mw``)."""
+    from dataclasses import replace
+
+    lo, hi = (x * 1e6 for x in args.span_mw)
+    plant = VariantPlant(Variant.draw(unit), "mixed", seconds, seed=seed, rate_hz=args.rate,
+                         control_hz=args.control_hz)
+    q = plant.profile
+    tq = np.maximum(q.t, 0.0)
+    rng = np.random.default_rng([seed, 913])
+    lt, lw = span_load_program(lo, hi, float(q.ngen_set[0]), seconds, rng)
+    plant.profile = replace(q, ngen_set=np.interp(tq, lt, lw))
+    run = plant.run()
+    return from_series(run.inputs, run.measurements, Engine(), mode="grid")
+
+
+def _reference_days(unit: int, args) -> list:
+    """The unit's healthy reference days (other seeds than every test day, no effect)."""
+    sec = args.ref_hours * 3600.0
+    prof = "daily" if args.ref_design == "daily" else "mixed"
+    day = (lambda s: _simulate(unit, "daily", sec, s, args)) if args.ref_design == "daily" \
+        else (lambda s: _span_day(unit, sec, s, args))
+    first = unit * 1000 + 1
+    p = make_profile(prof, 86400.0, first, 60.0)
+    t0_ref = float(np.mean(p.T0))
+    seeds = [first] + [_day_seed(unit, 90 + j, t0_ref, args.season_k, prof)
+                       for j in range(args.ref_days - 1)]
+    return [day(s) for s in seeds]
+
+
 def _levels(model, bag, spec, cfg):
     R, ok = RM.twin_residuals(bag, spec, run_twin, at_measurements)
     rows = ok & (bag.ty >= bag.ty[0] + SETTLE_S)
     X, Y, tb = RM.block_features(bag, bag.ty[rows], R[rows], model.discrepancy)
-    out = RM.run_blocks(model, X, Y, tb, cfg)
+    out = RM.run_blocks(model, X, Y, tb, cfg, RM.block_t0(bag, bag.ty[rows]))
     unit = {"ewma": out["ewma"].max(axis=1), "cusum": out["cusum"].max(axis=1),
             "mewma": out["mewma"]}
     return tb, unit, out
@@ -95,29 +129,27 @@ def _log(args, unit: int, kind: str, row: dict) -> None:
 def run_unit(unit: int, args) -> dict:
     wall0 = time.perf_counter()
     eng = Engine()
-    cfg = RM.MonitorConfig()
-    ref_seed = unit * 1000 + 1
-    ref = _simulate(unit, "daily", args.ref_hours * 3600.0, ref_seed, args)
-    t0_ref = float(np.mean(ref.U[:, 0]))
+    cfg = RM.MonitorConfig(gate=not args.no_gate)
+    refs = _reference_days(unit, args)
+    t0_ref = float(np.mean(refs[0].U[:, 0]))
     spec = TwinSpec(widened(eng), CorrectionFactors(), dstep=args.dstep, mode="grid")
-    refs = [ref] + [_simulate(unit, "daily", args.ref_hours * 3600.0,
-                              _day_seed(unit, 90 + j, t0_ref, args.season_k, "daily"), args)
-                    for j in range(args.ref_days - 1)]
     triples = []
     for b in refs:
         R, ok = RM.twin_residuals(b, spec, run_twin, at_measurements)
         triples.append((b, R, ok & (b.ty >= b.ty[0] + SETTLE_S)))
     model = RM.learn_model(triples, refs[0].channels,
-                           source=f"unit {unit}: {args.ref_days} reference days")
+                           source=f"unit {unit}: {args.ref_days} {args.ref_design} days")
     _log(args, unit, "reference", {"reference": model.summary()})
     days = []
     for k in range(args.days_per_unit):
         prof = PROFILES[k % len(PROFILES)]
         seed = _day_seed(unit, k, t0_ref, args.season_k, prof)
         bag = _simulate(unit, prof, args.day_hours * 3600.0, seed, args)
-        tb, lv, _ = _levels(model, bag, spec, cfg)
+        tb, lv, out = _levels(model, bag, spec, cfg)
         hours = (tb[-1] - tb[0] + RM.BLOCK_S) / 3600.0 if tb.size else 0.0
+        held = out["held"]
         days.append({"profile": prof, "seed": seed, "hours": hours,
+                     "held_fraction": float(held.mean()) if held.size else 0.0,
                      "T0_mean_K": float(np.mean(bag.U[:, 0])),
                      **{f"{m}_{lvl}": _raises(lv[m], i) for m in METHODS
                         for lvl, i in (("warn", 1), ("error", 2))}})
@@ -133,8 +165,8 @@ def run_unit(unit: int, args) -> dict:
             eff = make_effect(name, d.magnitude_range[0], start, dur, seed=seed)
             prof = "daily"
             bag = _simulate(unit, prof, dur, seed, args, [eff])
-            tb, lv, _ = _levels(model, bag, spec, cfg)
-            delay = {}
+            tb, lv, out = _levels(model, bag, spec, cfg)
+            delay = {"held_fraction_after_start": float(out["held"][tb >= start].mean())}
             for m in METHODS:
                 hit = np.flatnonzero((lv[m] >= 1) & (tb >= start))
                 pre = int(np.sum((lv[m] >= 1) & (tb < start)))
@@ -158,8 +190,14 @@ def main() -> None:
     ap.add_argument("--first-unit", type=int, default=1)
     ap.add_argument("--days-per-unit", type=int, default=6)
     ap.add_argument("--day-hours", type=float, default=24.0)
-    ap.add_argument("--ref-hours", type=float, default=12.0)
+    ap.add_argument("--ref-hours", type=float, default=24.0)
     ap.add_argument("--ref-days", type=int, default=2)
+    ap.add_argument("--ref-design", choices=("span", "daily"), default="span",
+                    help="reference days: span (the load program of the gap benchmark's "
+                    "spanning reference over --span-mw, the mixed profile's ambient) or "
+                    "daily (the profile; the earlier design)")
+    ap.add_argument("--span-mw", type=float, nargs=2, default=(50.0, 135.0))
+    ap.add_argument("--no-gate", action="store_true", help="detectors never hold")
     ap.add_argument("--effect-units", type=int, default=3)
     ap.add_argument("--effect-hours", type=float, default=3.0)
     ap.add_argument("--effect-start-h", type=float, default=1.0)
@@ -195,6 +233,9 @@ def main() -> None:
     n_days = sum(d["hours"] for d in days) / 24.0
     fa = {f"{m}_{lvl}": sum(d[f"{m}_{lvl}"] for d in days) / n_days if n_days else None
           for m in METHODS for lvl in ("warn", "error")}
+    hours = sum(d["hours"] for d in days)
+    availability = (1.0 - sum(d["hours"] * d.get("held_fraction", 0.0) for d in days)
+                    / hours) if hours else None
     per_effect: dict = {}
     for r in res:
         for c in r["cases"]:
@@ -220,6 +261,7 @@ def main() -> None:
                                "in_alarm_before_start": e.get(f"{m}_in_alarm_before", 0)}
     cfg = RM.MonitorConfig()
     out = {"healthy_days": n_days, "units": units, "false_alarms_per_day_per_unit": fa,
+           "availability": availability,
            "target": {"arl_warn_days": cfg.arl_warn_days,
                       "arl_error_days": cfg.arl_error_days},
            "thresholds": RM.thresholds(cfg, 5).as_dict(),

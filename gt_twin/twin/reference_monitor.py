@@ -63,6 +63,10 @@ ARL_CAP = 1e13  # blocks; the chains lose precision beyond (~1.5 million years o
 PHI_MAX = 0.95
 CUSUM_K_OFFSETS = 4.0  # CUSUM reference value at least this many day-to-day offset sds
 # engineering units of an alarm's size: (unit, factor on residual x measured value SI)
+LOAD_REF_W_MW = DM.LOAD_REF_W / 1e6  # MW per unit of the load features
+# the gated features (discrepancy names) and how /diagnostics names them
+GATE_FEATURES = (("L", "load"), ("dL5s", "load change over 5 s"),
+                 ("dL30s", "load change over 30 s"), ("dL180s", "load change over 180 s"))
 ENG_UNITS = {"T3": ("K", 1.0), "T7": ("K", 1.0), "P3": ("kPa", 1e-3), "P7": ("kPa", 1e-3),
              "Ngen": ("MW", 1e-6), "n": ("rpm", 30.0 / math.pi)}
 
@@ -131,6 +135,61 @@ def mewma_arl(H: float, lam: float, p: int, m: int = 120) -> float:
     return arl if math.isfinite(arl) and 0.0 < arl < ARL_CAP else ARL_CAP
 
 
+def mewma_arl_shift(H: float, lam: float, p: int, d: float, m1: int = 35, m2: int = 25
+                    ) -> float:
+    """ARL (blocks) of a MEWMA of p independent N(mu, 1) with ||mu|| = d, signal at T^2 > H:
+    the two-dimensional Markov chain of Runger & Prabhu (1996, JASA 91:1701) -- the EWMA's
+    component along mu (a univariate EWMA of N(d, 1), ``m1`` cells) and the squared norm of
+    the p - 1 others (non-central chi-square transitions, ``m2`` cells), the states inside
+    the control region x^2 + y < U kept. d = 0 gives :func:`mewma_arl` (p > 1)."""
+    from scipy.stats import ncx2
+
+    if d <= 0.0 or p < 2:
+        return mewma_arl(H, lam, p) if p >= 2 or d <= 0.0 else ewma_arl(
+            math.sqrt(H), lam, 101, d)
+    U = H * lam / (2.0 - lam)  # limit on ||E||^2
+    a = math.sqrt(U)
+    w1 = 2.0 * a / m1
+    c1 = -a + w1 * (np.arange(m1) + 0.5)
+    lo = (c1[None, :] - w1 / 2 - (1 - lam) * c1[:, None]) / lam - d
+    hi = (c1[None, :] + w1 / 2 - (1 - lam) * c1[:, None]) / lam - d
+    P1 = _phi(hi) - _phi(lo)
+    e2 = np.linspace(0.0, U, m2 + 1)
+    mid2 = 0.5 * (e2[1:] + e2[:-1])
+    nc = ((1.0 - lam) / lam) ** 2 * mid2
+    F = ncx2.cdf(e2[None, :] / lam ** 2, p - 1, np.maximum(nc[:, None], 1e-12))
+    P2 = np.diff(F, axis=1)
+    inside = ((c1[:, None] ** 2 + mid2[None, :]) < U).ravel()  # states kept
+    P = np.kron(P1, P2)[np.ix_(inside, inside)]
+    start = int(np.cumsum(inside)[int(np.argmin(np.abs(c1))) * m2]) - 1
+    with np.errstate(all="ignore"):
+        arl = float(np.linalg.solve(np.eye(P.shape[0]) - P, np.ones(P.shape[0]))[start])
+    return arl if math.isfinite(arl) and 0.0 < arl < ARL_CAP else ARL_CAP
+
+
+def mewma_offset_nodes(offset_sd: np.ndarray, decor: np.ndarray, n: int = 7
+                       ) -> tuple[float, ...]:
+    """Nodes of the distribution of the MEWMA's day-to-day offset norm d = ||R^-1/2 delta||,
+    delta_j ~ N(0, offset_sd_j^2) independent per channel (whitened units): the ``n``
+    quantiles at (i + 0.5) / n of 20000 seeded draws (equal weights; rounded to 0.01)."""
+    sd = np.asarray(offset_sd, dtype=float)
+    if not np.any(sd > 0.0):
+        return ()
+    g = np.random.default_rng(20261215).standard_normal((20000, sd.size))
+    d = np.linalg.norm((g * sd[None, :]) @ decor.T, axis=1)
+    q = np.quantile(d, (np.arange(n) + 0.5) / n)
+    return tuple(round(float(x), 2) for x in q)
+
+
+def mewma_offset_arl(H: float, lam: float, p: int, nodes: Sequence[float]) -> float:
+    """In-control ARL of the MEWMA over days whose offset norm has the equal-weight
+    ``nodes``: the harmonic mean of :func:`mewma_arl_shift` (as :func:`offset_arl`)."""
+    if not nodes:
+        return mewma_arl(H, lam, p)
+    rate = sum(1.0 / max(mewma_arl_shift(H, lam, p, d), 1.0) for d in nodes) / len(nodes)
+    return 1.0 / rate
+
+
 def solve_threshold(arl_target: float, arl: Any, lo: float, hi: float) -> float:
     """The threshold x in [lo, hi] with arl(x) = arl_target (ARL increasing in x)."""
     a, b = lo, hi
@@ -143,6 +202,36 @@ def solve_threshold(arl_target: float, arl: Any, lo: float, hi: float) -> float:
             b = mid
         if b - a < 2e-3 * max(1.0, mid):
             break
+    return 0.5 * (a + b)
+
+
+def solve_threshold_log(arl_target: float, arl: Any, lo: float, hi: float) -> float:
+    """As :func:`solve_threshold` by the Illinois (regula falsi) method on log ARL, which is
+    near linear in the threshold: few evaluations of an expensive ``arl``."""
+    la = math.log(arl_target)
+    a, b = lo, hi
+    fa = math.log(max(arl(a), 1e-300)) - la
+    fb = math.log(max(arl(b), 1e-300)) - la
+    if fa >= 0.0:
+        return a
+    if fb <= 0.0:
+        return b
+    side = 0
+    for _ in range(40):
+        c = (a * fb - b * fa) / (fb - fa)
+        fc = math.log(max(arl(c), 1e-300)) - la
+        if abs(fc) < 0.02 or b - a < 2e-3 * max(1.0, c):  # ARL within 2 %
+            return c
+        if fc < 0.0:
+            a, fa = c, fc
+            if side == -1:
+                fb *= 0.5
+            side = -1
+        else:
+            b, fb = c, fc
+            if side == 1:
+                fa *= 0.5
+            side = 1
     return 0.5 * (a + b)
 
 
@@ -168,6 +257,10 @@ class MonitorConfig:
     learn_s: float = 600.0  # no reference: learn on the first learn_s s after settling
     relearn_s: float = 1800.0  # window a re-learn uses (the last relearn_s s)
     history_events: int = 100  # alarm history kept
+    mewma_offsets: bool = True  # MEWMA threshold over the day-to-day offsets (2-D chain)
+    gate: bool = True  # hold the detectors outside the reference's coverage
+    gate_load_margin: float = DM.LOAD_MARGIN  # of 120 MW, on load and load changes
+    gate_t0_margin_k: float = DM.T0_MARGIN_K  # K, on ambient
 
     def __post_init__(self) -> None:
         if self.method not in ("ewma", "cusum", "mewma"):
@@ -199,13 +292,17 @@ class Thresholds:
 _THRESHOLD_CACHE: dict[tuple[Any, ...], Thresholds] = {}
 
 
-def thresholds(cfg: MonitorConfig, channels: int, offset_sd: float = 0.0) -> Thresholds:
+def thresholds(cfg: MonitorConfig, channels: int, offset_sd: float = 0.0,
+               mewma_nodes: Sequence[float] = ()) -> Thresholds:
     """Solve the thresholds for the config (cached); ``offset_sd``: sd of a channel's
     day-to-day offset in whitened units (EWMA and CUSUM thresholds then hold the ARL0
-    averaged over such offsets, :func:`offset_arl`)."""
+    averaged over such offsets, :func:`offset_arl`); ``mewma_nodes``: the MEWMA's offset
+    norm nodes (:func:`mewma_offset_nodes`; its threshold then holds the ARL0 averaged over
+    them, :func:`mewma_offset_arl`)."""
     offset_sd = round(float(offset_sd), 2)
+    nodes = tuple(mewma_nodes)
     key = (cfg.arl_warn_days, cfg.arl_error_days, cfg.ewma_lambda, cfg.cusum_k,
-           cfg.mewma_lambda, channels, offset_sd)
+           cfg.mewma_lambda, channels, offset_sd, nodes)
     if key in _THRESHOLD_CACHE:
         return _THRESHOLD_CACHE[key]
     per_day = SECONDS_PER_DAY / BLOCK_S
@@ -217,8 +314,12 @@ def thresholds(cfg: MonitorConfig, channels: int, offset_sd: float = 0.0) -> Thr
         lambda d: ewma_arl(x, lam, 101, d), sd), 1.0, 60.0) for a in chan)
     cu = tuple(solve_threshold(a, lambda x: offset_arl(
         lambda d: cusum_arl(x, k, d), sd), 0.5, 2000.0) for a in chan)
-    me = tuple(solve_threshold(a, lambda x: mewma_arl(x, cfg.mewma_lambda, channels),
-                               1.0, 120.0) for a in unit)
+    me0 = tuple(solve_threshold(a, lambda x: mewma_arl(x, cfg.mewma_lambda, channels),
+                                1.0, 120.0) for a in unit)
+    me = me0 if not nodes else tuple(solve_threshold_log(
+        a, lambda x: mewma_offset_arl(x, cfg.mewma_lambda, channels, nodes), h0,
+        h0 + 4.0 * max(nodes) ** 2 * (2.0 - cfg.mewma_lambda) / cfg.mewma_lambda)
+        for a, h0 in zip(unit, me0, strict=True))
     t = Thresholds(ewma=ew, cusum_k=k, cusum=cu, mewma=me, arl_channel_blocks=chan,  # type: ignore[arg-type]
                    arl_unit_blocks=unit)
     _THRESHOLD_CACHE[key] = t
@@ -246,6 +347,39 @@ class ReferenceModel:
         e = Y - M
         return e / np.sqrt(V + self.noise_var[None, :]), e
 
+    def gate(self, X: np.ndarray, T0: np.ndarray, cfg: MonitorConfig
+             ) -> tuple[np.ndarray, list[str]]:
+        """Coverage gate on block features X (K, p) and ambient T0 (K,) K: (held (K,), one
+        line per held block saying why, '' otherwise). Inputs only (load, its changes over
+        5 / 30 / 180 s, ambient) against the reference blocks' range plus the margins; IGV is
+        not gated (under T7 control it is moved by the effects the monitor is to see)."""
+        d = self.discrepancy
+        K = X.shape[0]
+        held = np.zeros(K, dtype=bool)
+        why = [""] * K
+        if not cfg.gate:
+            return held, why
+        checks = []
+        m = cfg.gate_load_margin
+        for name, label in GATE_FEATURES:
+            if name in d.names:
+                j = d.names.index(name)
+                checks.append((X[:, j], d.lo[j] - m, d.hi[j] + m, d.lo[j], d.hi[j], label,
+                               LOAD_REF_W_MW, "MW"))
+        lo, hi = d.ranges["T0"]
+        mt = cfg.gate_t0_margin_k
+        checks.append((np.asarray(T0, dtype=float), lo - mt, hi + mt, lo, hi, "ambient",
+                       1.0, "K"))
+        for v, a, b, r0, r1, label, f, unit in checks:
+            bad = ((v < a) | (v > b)) & ~held
+            for k in np.flatnonzero(bad):
+                side = "below" if v[k] < a else "above"
+                sg = "+" if label.startswith("load change") else ""
+                why[k] = (f"held: {label} {v[k] * f:{sg}.1f} {unit} {side} the reference's "
+                          f"{r0 * f:{sg}.1f} to {r1 * f:{sg}.1f} {unit}")
+            held |= bad
+        return held, why
+
     def summary(self) -> dict[str, Any]:
         return {"source": self.source, "blocks": self.blocks, "block_s": BLOCK_S,
                 "phi": dict(zip(self.channels, np.round(self.phi, 4).tolist(), strict=True)),
@@ -268,14 +402,17 @@ def block_features(bag: BagData, t: np.ndarray, R: np.ndarray, disc: DM.Discrepa
     return Xb[:, :p], Xb[:, p:], tb
 
 
-def _ar1_z(u: np.ndarray, tb: np.ndarray, phi: np.ndarray) -> np.ndarray:
-    """z of the block series u (K, C) at block times tb (restart after a gap)."""
+def _ar1_z(u: np.ndarray, tb: np.ndarray, phi: np.ndarray,
+           restart: np.ndarray | None = None) -> np.ndarray:
+    """z of the block series u (K, C) at block times tb (restart after a gap, or at the
+    blocks where ``restart`` is set)."""
     z = np.empty_like(u)
     prev = None
     tp = -math.inf
     s = np.sqrt(1.0 - phi ** 2)
     for k in range(u.shape[0]):
-        if prev is None or tb[k] - tp > 2.0 * BLOCK_S:
+        if prev is None or tb[k] - tp > 2.0 * BLOCK_S or (restart is not None
+                                                          and restart[k]):
             z[k] = u[k]
         else:
             z[k] = (u[k] - phi * prev) / s
@@ -375,11 +512,12 @@ class BlockDetectors:
         self.channels = tuple(channels)
         self.cfg = cfg
         C = len(self.channels)
-        self.thr = thresholds(cfg, C)
         sd = np.zeros(C) if offset_sd is None else np.asarray(offset_sd, dtype=float)
         self.thr_ch = [thresholds(cfg, C, float(x)) for x in sd]  # per channel
         w, Q = np.linalg.eigh(0.5 * (corr + corr.T))
         self.decor = Q @ np.diag(1.0 / np.sqrt(np.maximum(w, 1e-3))) @ Q.T  # R^-1/2
+        self.mewma_nodes = mewma_offset_nodes(sd, self.decor) if cfg.mewma_offsets else ()
+        self.thr = thresholds(cfg, C, 0.0, self.mewma_nodes)
         self.reset()
 
     def reset(self) -> None:
@@ -397,6 +535,13 @@ class BlockDetectors:
         self.unit_hyst = _Hyst(cfg.clear_blocks, cfg.clear_fraction)
         self.scores: dict[str, np.ndarray] = {"ewma": np.zeros(C), "cusum": np.zeros(C)}
         self.t2 = 0.0
+        self.last: dict[str, Any] = {"ewma": np.zeros(C, dtype=int),
+                                     "cusum": np.zeros(C, dtype=int), "mewma": OK}
+
+    def hold(self) -> dict[str, Any]:
+        """A block outside the reference's coverage: statistics frozen, no raise, no clear;
+        returns the levels as they were."""
+        return self.last
 
     def update(self, z: np.ndarray, e: np.ndarray) -> dict[str, Any]:
         """One block; returns the levels per method (channel arrays) and the MEWMA level."""
@@ -425,7 +570,8 @@ class BlockDetectors:
         self._acc = np.where(active, self._acc + ef, 0.0)
         self._n = np.where(active, self._n + 1.0, 0.0)
         self.size = np.where(active, self._acc / np.maximum(self._n, 1.0), ef)
-        return {"ewma": lv["ewma"], "cusum": lv["cusum"], "mewma": unit}
+        self.last = {"ewma": lv["ewma"], "cusum": lv["cusum"], "mewma": unit}
+        return self.last
 
     def mewma_contributions(self) -> np.ndarray:
         """Share of T^2 per channel (of the decorrelated EWMA vector; for naming channels)."""
@@ -434,20 +580,28 @@ class BlockDetectors:
         return v / s if s > 0 else v
 
 
+def block_t0(bag: BagData, t: np.ndarray) -> np.ndarray:
+    """Block means (``BLOCK_S``) of the smoothed ambient T0 (K) at rows t, for the gate."""
+    return DM.block_means(t, DM.operating_point(bag, t)["T0"][:, None])[0][:, 0]
+
+
 def run_blocks(model: ReferenceModel, X: np.ndarray, Y: np.ndarray, tb: np.ndarray,
-               cfg: MonitorConfig) -> dict[str, np.ndarray]:
-    """Batch: levels of every method at each block (K, C) (mewma (K,)), and z (K, C)."""
+               cfg: MonitorConfig, T0: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """Batch: levels of every method at each block (K, C) (mewma (K,)), z (K, C) and
+    ``held`` (K,) (the coverage gate; ambient not gated when ``T0`` is None)."""
     u, e = model.standardise(X, Y)
-    z = _ar1_z(u, tb, model.phi)
+    mid = 0.5 * sum(model.discrepancy.ranges["T0"])
+    held, _ = model.gate(X, np.full(X.shape[0], mid) if T0 is None else T0, cfg)
+    z = _ar1_z(u, tb, model.phi, np.concatenate([[False], held[:-1]]))
     det = BlockDetectors(model.channels, model.corr, cfg, model.offset_sd)
     K, C = u.shape
     out = {"ewma": np.zeros((K, C), dtype=np.int8), "cusum": np.zeros((K, C), dtype=np.int8),
-           "mewma": np.zeros(K, dtype=np.int8), "z": z}
+           "mewma": np.zeros(K, dtype=np.int8), "z": z, "held": held}
     tp = -math.inf
     for k in range(K):
         if tb[k] - tp > 2.0 * BLOCK_S and k:
             det.reset()  # a pause: the statistics start again (as the runtime does)
-        r = det.update(z[k], e[k])
+        r = det.hold() if held[k] else det.update(z[k], e[k])
         out["ewma"][k], out["cusum"][k], out["mewma"][k] = r["ewma"], r["cusum"], r["mewma"]
         tp = tb[k]
     return out
@@ -583,6 +737,8 @@ class ReferenceMonitor:
         self.last_relearn = ""
         self._relearn_after: tuple[float, str] | None = None  # (plant s, why) pending
         self.z = np.zeros(len(self.channels))
+        self.held = ""  # why the detectors hold (the last block outside coverage), or ''
+        self.held_blocks = 0
         if model is not None:
             self._use(model)
 
@@ -699,11 +855,19 @@ class ReferenceMonitor:
         assert self.det is not None
         bag = self._input_bag(float(t[0]) - HISTORY_S)
         disc = self.model.discrepancy
-        X, _ = DM.design(DM.operating_point(bag, t), disc.use_t0)
+        op = DM.operating_point(bag, t)
+        X, _ = DM.design(op, disc.use_t0)
         with np.errstate(invalid="ignore"):
             x = np.nanmean(X, axis=0)[None, :]
             y = np.nanmean(R, axis=0)[None, :]
             ymeas = np.nanmean(Ym, axis=0)
+            t0 = float(np.nanmean(op["T0"]))
+        held, why = self.model.gate(x, np.array([t0]), self.cfg)
+        self.held = why[0] if held[0] else ""
+        if held[0]:  # outside the reference's coverage: frozen, AR(1) memory restarts
+            self.held_blocks += 1
+            self._u_prev = None
+            return
         offs = np.array([self.views[c].mean for c in self.channels])
         u, e = self.model.standardise(x, y - offs[None, :])
         u, e = u[0], e[0]
@@ -803,7 +967,8 @@ class ReferenceMonitor:
     def describe(self, ch: str) -> dict[str, str]:
         j = self.channels.index(ch)
         out = {"level": LEVEL_NAMES[self.views[ch].level], "learning": str(self.learning),
-               "reference": self.source, "blocks": str(self.blocks)}
+               "reference": self.source, "blocks": str(self.blocks),
+               "held_blocks": str(self.held_blocks), "held": self.held or "no"}
         if self.det is not None and self.model is not None:
             thr = self.det.thr_ch[j]
             out.update({
@@ -826,17 +991,19 @@ class ReferenceMonitor:
             return f"learning the reference on the first {self.cfg.learn_s:.0f} s"
         a = self.alarms.active.get(ch)
         if a is None:
-            return "residual as the reference's at this operating point"
-        return a.text()
+            return self.held or "residual as the reference's at this operating point"
+        return a.text() + (f"; {self.held}" if self.held else "")
 
     def unit_message(self) -> str:
         if self.model is None:
             return f"learning the reference on the first {self.cfg.learn_s:.0f} s"
         a = self.alarms.active.get("unit")
         if a is None:
+            if self.held:
+                return self.held
             return f"T2 {self.det.t2:.3g} within the reference's noise (MEWMA)" if self.det \
                 else ""
-        return a.text()
+        return a.text() + (f"; {self.held}" if self.held else "")
 
 
 def reference_from_bag(path: str, factors: Any, mode: str, engine: Any = None,
