@@ -6,7 +6,12 @@
 
 Plants that are not the twin: ``gt_twin.variant`` units (``Variant.draw(unit)``), simulated
 at 1 Hz (control and recording; ``--control-hz 10`` for the 10 Hz loop, ~6x slower).
-Per unit: ``--ref-days`` healthy reference days (profile ``daily``, ``--ref-hours`` each)
+Per unit: ``--ref-days`` healthy reference days of ``--ref-hours`` each, other seeds than
+every test day and no effect: with ``--ref-design span`` (default) the ``mixed`` profile's
+day (ambient over the day, grid) with the load program of the gap benchmark's spanning
+reference (``gt_twin.gap.benchmark.span_load_program`` over ``--span-mw``: holds, ramps,
+1 MW/s steps at both ends of the range), as a plant engineer picks healthy days that contain
+the unit's kinds of operation; ``--ref-design daily`` the earlier design (profile ``daily``)
 -> the twin (default factors, grid mode, ICV, dstep ``--dstep``) replayed on them by
 ``gt_twin.gap.twin.run_twin`` -> the reference (``reference_monitor.learn_model``; with two
 or more reference days the discrepancy's variance is calibrated leave-one-day-out and the
@@ -16,6 +21,11 @@ of the same season) and, on the first ``--effect-units`` units, one case per lib
 effect at the small end of its blind range (start after ``--effect-start-h``). The
 detectors (EWMA, CUSUM per channel with the Sidak correction; MEWMA for the unit) run on
 the 5 s blocks as the twin runtime's monitor does (``run_blocks``).
+
+The coverage gate (``reference_monitor.ReferenceModel.gate``; ``--no-gate`` to switch it
+off) holds the detectors on blocks outside the reference's load, load-change and ambient
+range: ``availability`` is the monitored fraction of the healthy time (held time is neither
+an alarm nor a detection).
 
 Prints one JSON object: healthy days, false alarms per day per unit (WARN and ERROR raises;
 for the per-channel methods a unit alarm is the first channel to raise while none is in

@@ -274,3 +274,99 @@ def test_node_relearn_service_and_reference_parameter():
         for n in nodes:
             n.destroy_node()
         rclpy.try_shutdown(context=ctx)
+
+
+def test_mewma_shifted_arl_matches_monte_carlo():
+    """Runger & Prabhu's 2-D chain: the MEWMA ARL (p = 5, lambda 0.05) with a mean shift of
+    norm 0.5 in simulation (4000 runs; tolerance 8 %); at d -> 0 it approaches the 1-D
+    in-control chain from below (the boundary cells: measured 0.65 of it at H = 32)."""
+    lam, n = 0.05, 4000
+    H = 15.0
+    chain = RM.mewma_arl_shift(H, lam, 5, 0.5)
+    rng = np.random.default_rng(11)
+    mu = np.array([0.3, 0.4, 0.0, 0.0, 0.0])  # norm 0.5, not along one axis
+
+    def step(E, r):
+        E = (1 - lam) * (np.zeros((n, 5)) if E is None else E) + lam * (
+            r.standard_normal((n, 5)) + mu)
+        return E, (E ** 2).sum(axis=1) * (2 - lam) / lam > H
+
+    mc = _mc_run_lengths(step, n, rng)
+    assert abs(chain / mc - 1) < 0.08, (chain, mc)
+    assert 0.5 < RM.mewma_arl_shift(H, lam, 5, 1e-9) / RM.mewma_arl(H, lam, 5) <= 1.0
+
+
+def test_mewma_threshold_over_offsets_holds_the_false_alarm_rate_in_simulation():
+    """Days with offsets delta ~ N(0, diag(sd^2)) (whitened units): the threshold solved for
+    an offset-averaged ARL0 of 300 blocks gives ~1/300 alarms per block over many such days
+    (Monte-Carlo: 1500 days of 3000 blocks, restart after each alarm; tolerance 15 %), and
+    the in-control threshold alone gives several times more."""
+    lam = 0.05
+    sd = np.array([0.3, 0.2, 0.4, 0.1, 0.25])
+    nodes = RM.mewma_offset_nodes(sd, np.eye(5))
+    H = RM.solve_threshold_log(300.0, lambda x: RM.mewma_offset_arl(x, lam, 5, nodes),
+                               RM.solve_threshold(300.0, lambda x: RM.mewma_arl(x, lam, 5),
+                                                  1.0, 80.0), 200.0)
+    H0 = RM.solve_threshold(300.0, lambda x: RM.mewma_arl(x, lam, 5), 1.0, 80.0)
+    rng = np.random.default_rng(12)
+    days, T = 1500, 3000
+    delta = rng.standard_normal((days, 5)) * sd[None, :]
+
+    def rate(h: float) -> float:
+        E = np.zeros((days, 5))
+        alarms = 0
+        for _ in range(T):
+            E = (1 - lam) * E + lam * (rng.standard_normal((days, 5)) + delta)
+            hit = (E ** 2).sum(axis=1) * (2 - lam) / lam > h
+            alarms += int(hit.sum())
+            E[hit] = 0.0
+        return alarms / (days * T)
+
+    r = rate(H)
+    assert abs(r * 300.0 - 1) < 0.15, (H, r * 300.0)
+    assert rate(H0) * 300.0 > 2.0
+
+
+def test_coverage_gate_holds_outside_the_reference_and_says_why():
+    """The reference (synth: load 100 +/- 20 MW) does not cover 60 MW: blocks there are held
+    (no raise although a 0.4 % step on T3 starts there), /diagnostics says
+    'held: load ... MW below the reference's 80.0 to 120.0 MW'; back inside the range the
+    held step is seen."""
+    model = _model()
+    bag, R = synth(13, hours=1.0)
+    t = bag.tu
+    low = (t >= 1200.0) & (t < 2400.0)
+    bag.U[low, 3] = 60e6  # load outside the reference's 80-120 MW
+    R[t >= 1500.0, 0] += 4e-3
+    mon = RM.ReferenceMonitor(CHANNELS, model)
+    mon.set_origin(0)
+    texts = []
+    for k in range(t.size):
+        ns = int(round(t[k] * 1e9))
+        mon.add_input(ns, bag.U[k, 0], bag.U[k, 3], bag.U[k, 4])
+        if t[k] >= 60.0:
+            mon.add_residual(ns, dict(zip(CHANNELS, R[k].tolist(), strict=True)),
+                             dict(zip(CHANNELS, bag.Y[k].tolist(), strict=True)))
+        if 1800.0 <= t[k] < 1801.0:
+            texts.append(mon.message("T3"))
+    assert mon.held_blocks >= (2400 - 1200) / RM.BLOCK_S - 40  # the inputs' edges settle
+    raised = [h for h in mon.alarms.history if h["event"] == "raised"]
+    assert raised and min(h["t_s"] for h in raised) >= 2400.0, raised[:2]
+    assert any(h["source"] == "T3" for h in raised)
+    import re
+
+    m = re.match(r"held: load (\d+\.\d) MW below the reference's (\d+\.\d) to (\d+\.\d) MW",
+                 texts[0])
+    assert m, texts
+    assert float(m.group(1)) == pytest.approx(60.0, abs=0.5)
+    assert float(m.group(2)) == pytest.approx(80.0, abs=1.0)
+    assert float(m.group(3)) == pytest.approx(120.0, abs=1.0)
+    # batch: the same blocks held, and no gate -> the step is seen while at 60 MW
+    rows = bag.ty >= 60.0
+    X, Y, tb = RM.block_features(bag, bag.ty[rows], R[rows], model.discrepancy)
+    T0 = RM.block_t0(bag, bag.ty[rows])
+    out = RM.run_blocks(model, X, Y, tb, RM.MonitorConfig(), T0)
+    assert out["held"][(tb > 1300) & (tb < 2300)].all()
+    assert not out["held"][tb < 1100].any()
+    free = RM.run_blocks(model, X, Y, tb, RM.MonitorConfig(gate=False), T0)
+    assert not free["held"].any() and free["ewma"][(tb >= 1500) & (tb < 2400), 0].max() >= WARN

@@ -36,6 +36,16 @@ per-channel detectors share that rate with Sidak's correction over the C channel
 for the unit and takes ARL_unit itself. The thresholds are solved from the ARL formulas
 above by bisection; a test checks the formulas against Monte-Carlo at shorter ARLs.
 
+**Day-to-day offsets** (``offset_sd``, measured leave-one-reference-out) enter the
+thresholds: EWMA / CUSUM per channel by the ARL averaged over N(0, sd^2) offsets, the MEWMA
+by its off-target ARL from the two-dimensional chain of Runger & Prabhu (1996) averaged over
+the offset norm's distribution (:func:`mewma_offset_arl`).
+
+**Coverage gate.** A block whose load, load change (5 / 30 / 180 s) or ambient lies outside
+the reference's range (plus margins) is *held*: the statistics are frozen (no raise, no
+clear), the AR(1) memory restarts after it, and /diagnostics says why in one line
+(:meth:`ReferenceModel.gate`).
+
 Without a reference the monitor learns one from the first ``learn_s`` seconds of residuals
 (after settling) as the twin did before, but with the same model (it then extrapolates
 widely: the predictive variance grows outside that window's operating range).

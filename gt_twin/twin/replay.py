@@ -313,6 +313,9 @@ def monitor_summary(rt: TwinRuntime) -> dict[str, Any]:
     m = rt.monitor
     out: dict[str, Any] = {"reference": m.model.summary() if m.model is not None else None,
                            "source": m.source, "method": m.cfg.method, "blocks": m.blocks,
+                           "held_blocks": m.held_blocks,  # outside the reference's coverage
+                           "monitored_fraction": (m.blocks / (m.blocks + m.held_blocks)
+                                                  if m.blocks + m.held_blocks else None),
                            "config": {k: v for k, v in m.cfg.__dict__.items()},
                            "unit_level": LEVEL_NAMES[m.unit_level],
                            "alarms": m.alarms.as_dict()}
