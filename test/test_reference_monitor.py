@@ -278,8 +278,9 @@ def test_node_relearn_service_and_reference_parameter():
 
 def test_mewma_shifted_arl_matches_monte_carlo():
     """Runger & Prabhu's 2-D chain: the MEWMA ARL (p = 5, lambda 0.05) with a mean shift of
-    norm 0.5 in simulation (4000 runs; tolerance 8 %); at d -> 0 it approaches the 1-D
-    in-control chain from below (the boundary cells: measured 0.65 of it at H = 32)."""
+    norm 0.5 in simulation (4000 runs; measured 42.03 chain vs 42.35 simulated; tolerance
+    8 %); at d -> 0 it approaches the 1-D in-control chain from below (the boundary cells:
+    measured 0.94 of it at H = 15, 0.65 at H = 32)."""
     lam, n = 0.05, 4000
     H = 15.0
     chain = RM.mewma_arl_shift(H, lam, 5, 0.5)
@@ -299,8 +300,9 @@ def test_mewma_shifted_arl_matches_monte_carlo():
 def test_mewma_threshold_over_offsets_holds_the_false_alarm_rate_in_simulation():
     """Days with offsets delta ~ N(0, diag(sd^2)) (whitened units): the threshold solved for
     an offset-averaged ARL0 of 300 blocks gives ~1/300 alarms per block over many such days
-    (Monte-Carlo: 1500 days of 3000 blocks, restart after each alarm; tolerance 15 %), and
-    the in-control threshold alone gives several times more."""
+    (Monte-Carlo: 1500 days of 3000 blocks, restart after each alarm; measured 0.97 x the
+    target at H = 43.9; tolerance 15 %), and the in-control threshold alone (H = 14.2) gives
+    several times more (measured 9.2 x)."""
     lam = 0.05
     sd = np.array([0.3, 0.2, 0.4, 0.1, 0.25])
     nodes = RM.mewma_offset_nodes(sd, np.eye(5))
