@@ -149,7 +149,7 @@ def ridge(Z: np.ndarray, y: np.ndarray, lam: float) -> RidgeFit:
     A_inv = np.linalg.inv(X1.T @ X1 + P)
     beta = A_inv @ (X1.T @ y)
     res = y - X1 @ beta
-    df = float(np.trace(X1 @ A_inv @ X1.T))
+    df = float(np.sum(A_inv * (X1.T @ X1)))  # trace(X1 A_inv X1') without the n x n matrix
     s2 = float(res @ res) / max(n - df, 1.0)
     return RidgeFit(beta=beta, A_inv=A_inv, s2=s2, lam=lam)
 
