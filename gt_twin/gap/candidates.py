@@ -19,7 +19,9 @@ rather than growing linearly (Kurz & Brun 2001, J. Eng. Gas Turbines Power 123:7
 fouling rates fall as deposits build up; Tarabrin et al. 1998, J. Eng. Gas Turbines Power
 120:256: asymptotic fouling model; Meher-Homji, Chaker & Bromley 2004, "Gas turbine axial compressor
 fouling and washing", Proc. 33rd Turbomachinery Symp.: fouling levels off between washes): ``sat``,
-level(t) = x0 + x_inf (1 - exp(-t / tau_s)), tau_s fitted (log scale). A sensor bias that
+level(t) = x0 + x_inf (1 - exp(-t / tau_s)), tau_s fitted (log scale); the fouling one
+also fits its signature (efficiency and pressure-rise loss per flow loss,
+:class:`SaturatingFouling`). A sensor bias that
 steps in mid-bag (a transmitter re-ranged, a thermocouple junction opening: ASTM E230 /
 IEC 60770 faults) is ``step``: reading x (1 + bias r(t - t_on_s)), r a linear rise over
 ``STEP_RISE_S`` (so that the onset has a gradient), the onset fitted; started at quarter
@@ -41,6 +43,7 @@ from scipy.optimize import least_squares
 from gt_twin.gap.data import BagData
 from gt_twin.gap.noise import PENALTY, NoiseModel
 from gt_twin.gap.twin import TwinRun, TwinSpec, apply_measured, at_measurements, run_twin
+from gt_twin.model import layout as L
 from gt_twin.plant import effects as E
 
 LOG_PARAMS = {"ratio", "tau_s"}  # fitted in log space
@@ -49,12 +52,34 @@ TAU_STARTS_S = (300.0, 3000.0)  # s, its start values (minutes to an hour)
 
 
 class SaturatingFouling(E.CompressorFouling):
-    """Compressor fouling dW(t) = dW0 + dW_inf (1 - exp(-t / tau_s)) (the library class's
-    flow / efficiency law, a saturating time course)."""
+    """Compressor fouling dW(t) = dW0 + dW_inf (1 - exp(-t / tau_s)), a saturating time
+    course, with the signature fitted: flow capacity x (1 - dW), efficiency
+    x (1 - eta_ratio dW), pressure rise (PR - 1) x (1 - pi_ratio dW).
+
+    The library class fixes eta_ratio at 0.5 and leaves PR alone; measured and simulated
+    fouling signatures differ from engine to engine (Mathioudakis, Alexiou, Aretakis &
+    Romesis 2024, "Signatures of compressor and turbine faults in gas turbine performance
+    diagnostics: a review", Energies 17:3409: the efficiency / flow-capacity deviation ratio
+    is not unique to the fault), and deposits lower the pressure ratio too (Meher-Homji,
+    Chaker & Bromley 2004; Saravanamuttoo & Lakshminarasimha 1985, ASME 85-GT-153, stage
+    stacking of fouled stages). Bounds (:data:`FOUL_RATIO_BOUNDS`) are an assumption, wide
+    around those sources' values.
+    """
 
     def loss(self, t_s: float) -> float:
         v = self.values
         return v["dW0"] + v["dW_inf"] * -math.expm1(-max(t_s, 0.0) / v["tau_s"])
+
+    def model_changes(self, t_s, state=None):
+        d = self.loss(t_s)
+        v = self.values
+        return {"p": {L.P_CM_SF_W: 1.0 - d, L.P_CM_SF_ETA: 1.0 - v["eta_ratio"] * d,
+                      L.P_CM_SF_PI: 1.0 - v["pi_ratio"] * d}}
+
+
+# efficiency and (PR - 1) loss per unit flow-capacity loss of the ``sat`` fouling candidate
+FOUL_RATIO_BOUNDS = {"eta_ratio": (0.1, 1.5), "pi_ratio": (0.0, 1.5)}
+FOUL_RATIO_STARTS = {"eta_ratio": E.CompressorFouling.ETA_RATIO, "pi_ratio": 0.0}
 
 
 class SaturatingFilter(E.InletFilterDp):
@@ -88,8 +113,10 @@ class SteppedBias(E.SensorBias):
 # (effect, shape): parameters, bounds, class
 SHAPES: dict[tuple[str, str], tuple[tuple[str, ...], tuple[tuple[float, float], ...],
                                     type[E.Effect]]] = {
-    ("compressor_fouling", "sat"): (("dW0", "dW_inf", "tau_s"),
-                                    ((0.0, 0.08), (0.0, 0.08), TAU_BOUNDS_S),
+    ("compressor_fouling", "sat"): (("dW0", "dW_inf", "tau_s", "eta_ratio", "pi_ratio"),
+                                    ((0.0, 0.08), (0.0, 0.08), TAU_BOUNDS_S,
+                                     FOUL_RATIO_BOUNDS["eta_ratio"],
+                                     FOUL_RATIO_BOUNDS["pi_ratio"]),
                                     SaturatingFouling),
     ("inlet_filter_dp", "sat"): (("dP0", "dP_inf", "tau_s"),
                                  ((0.0, 3000.0), (0.0, 3000.0), TAU_BOUNDS_S),
@@ -156,8 +183,10 @@ class Candidate:
         if self.shape == "step":
             return [{"bias": m, "t_on_s": q * span_s} for m in mags for q in (0.25, 0.5, 0.75)]
         if self.shape:  # the asymptote at the range's ends, tau at its starts
-            p0, pinf, ptau = self.spec.params
-            return [{p0: 0.0, pinf: m, ptau: tau} for m in mags for tau in TAU_STARTS_S]
+            p0, pinf, ptau = self.spec.params[:3]
+            extra = {p: FOUL_RATIO_STARTS[p] for p in self.spec.params[3:]}
+            return [{p0: 0.0, pinf: m, ptau: tau, **extra} for m in mags
+                    for tau in TAU_STARTS_S]
         for m in mags:
             if self.name == "sensor_bias":
                 out.append({"bias": m, "drift": 0.0})

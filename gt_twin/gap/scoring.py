@@ -17,10 +17,13 @@ least ``DBIC_MIN``, its held-out RMS shrinks, its predicted change is material (
 ``MATERIAL`` noise levels in some channel, so a negligible systematic error of the plant's
 instruments raises no alarm) and, for candidates that can trade input noise for fit, its
 total gain (training likelihood ratio plus held-out sum-of-squares reduction) is ``KAPPA``
-times what the same fit gains on effect-free replicates. The best significant candidate is
-the verdict when it removes at least ``SHRINK_HIGH`` of the systematic RMS or leaves
-residuals that pass the noise tests; ``unexplained`` when the residuals are not noise but
-no candidate explains them so; ``none`` otherwise.
+times what the same fit gains on effect-free replicates, and it *explains* the gap: it
+removes at least ``SHRINK_NOISE`` of the systematic RMS or leaves at most ``LEFT_MAX`` noise
+levels of it (a partial fit under a noise model widened by a reference's discrepancy error
+must not pass as "within the noise"). The best significant candidate is the verdict when it
+removes at least ``SHRINK_HIGH`` of the systematic RMS or leaves residuals that pass the
+noise tests; ``unexplained`` when the residuals are not noise but no candidate explains them
+so; ``none`` otherwise.
 """
 
 from __future__ import annotations
@@ -40,6 +43,13 @@ ALPHA = 1e-3  # family-wise false-alarm level of the tests
 MATERIAL = 0.25  # an effect must reach this many noise levels (RMS) somewhere
 MATERIAL_TEST = 0.5  # a bias or trend of the null residual must reach this many noise levels
 SHRINK_HIGH = 0.9  # an effect removing this much is the verdict even if structure is left
+# A significant candidate must remove this much of the systematic RMS, or leave at most
+# LEFT_MAX noise levels of it (RMS over channels), to count. Measured (docs/gap.md §10,
+# "Session 5"): right names accepted as "within the noise" removed 87-95 % on the variant
+# plant; wrong ones 46 % and 56 %; on the twin plant right names removing 46-74 % left
+# 0.07-0.21 noise levels per channel, the 46 % wrong one 0.95.
+SHRINK_NOISE = 0.75
+LEFT_MAX = 0.5
 BLOCK_S = 10.0  # s, block length of the low-frequency test
 VAR_MATERIAL = 1.25  # whitened variance ratio that counts as material excess
 KAPPA = 3.0  # a calibrated candidate must gain KAPPA times its gain on effect-free data
@@ -85,8 +95,16 @@ class Score:
     wall_s: float = 0.0
     status: str = "ok"
 
+    @property
+    def left(self) -> float:
+        """Systematic RMS left on the held-out rows, noise levels (RMS over channels)."""
+        ex = [max(c.rms_after ** 2 - c.noise ** 2, 0.0) / c.noise ** 2
+              for c in self.channels.values() if c.noise > 0.0 and math.isfinite(c.rms_after)]
+        return math.sqrt(sum(ex) / len(ex)) if ex else 0.0
+
     def brief(self) -> dict:
         return {"effect": self.effect, "label": self.label, "shrinkage": self.shrinkage,
+                "left": self.left,
                 "shrinkage_raw": self.shrinkage_raw, "bic": self.bic, "dbic": self.dbic,
                 "params": self.params, "options": self.options, "lr_train": self.lr_train,
                 "p_train": self.p_train, "lr_null": self.lr_null, "material": self.material,
@@ -230,6 +248,11 @@ class Check:
     text: str
 
 
+def explains(s: Score) -> bool:
+    """Removes >= SHRINK_NOISE of the systematic RMS or leaves <= LEFT_MAX noise levels."""
+    return s.shrinkage >= SHRINK_NOISE or s.left <= LEFT_MAX
+
+
 def significance_checks(s: Score, n_candidates: int, alpha: float = ALPHA) -> list[Check]:
     """The conditions a candidate must all pass to count (:func:`significant`), each with a
     sentence saying what was measured against what it needs."""
@@ -256,6 +279,12 @@ def significance_checks(s: Score, n_candidates: int, alpha: float = ALPHA) -> li
               f"held-out RMS {100 * s.shrinkage_raw:.2f} % lower" if s.shrinkage_raw > 0.0
               else (f"held-out RMS {100 * -s.shrinkage_raw:.2f} % higher: worse than no effect"
                     if s.shrinkage_raw < 0.0 else "held-out RMS unchanged")),
+        Check("explains", explains(s),
+              f"removes {s.shrinkage:.0%} of the systematic RMS, leaves {s.left:.2f} noise "
+              f"levels (needs >= {SHRINK_NOISE:.0%} or <= {LEFT_MAX:g})" if explains(s) else
+              f"removes only {s.shrinkage:.0%} of the systematic RMS and leaves {s.left:.2f} "
+              f"noise levels (needs >= {SHRINK_NOISE:.0%} or <= {LEFT_MAX:g}): a partial "
+              "fit"),
     ]
     if s.lr_null is not None:
         need = KAPPA * max(s.lr_null, 0.0)
@@ -270,7 +299,8 @@ def significance_checks(s: Score, n_candidates: int, alpha: float = ALPHA) -> li
 
 
 def significant(s: Score, n_candidates: int, alpha: float = ALPHA) -> bool:
-    """A candidate that counts: LR test, materiality, held-out BIC and RMS, calibration."""
+    """A candidate that counts: LR test, materiality, held-out BIC and RMS, calibration,
+    and it explains most of the systematic part (:func:`explains`)."""
     return all(c.passed for c in significance_checks(s, n_candidates, alpha))
 
 

@@ -3,8 +3,9 @@
 Each effect has a magnitude m (in ``unit``), a start time t_s and a time shape seen in
 service; its level x(t) (0 before t_s) acts on the plant's own components:
 
-- compressor_fouling (exp): the compressor map: flow x (1 - x), (PR - 1) x (1 - 0.6 x),
-  peak efficiency x (1 - 0.7 x), island fall-off x (1 + 3 x)
+- compressor_fouling (exp): the compressor map: flow x (1 - x), (PR - 1) x (1 - r_pr x),
+  peak efficiency x (1 - r_eta x) (the unit's drawn ``foul_pr_ratio``, ``foul_eta_ratio``),
+  island fall-off x (1 + 3 x)
 - inlet_filter_dp (exp): extra filter-house loss x (Pa at the sizing flow), ~ flow^2 / rho
 - turbine_erosion (step): HP ellipse capacity x (1 + x), turbine efficiency x (1 - 0.5 x)
 - exhaust_back_pressure (step): extra back-pressure x (Pa at the sizing flow)

@@ -223,7 +223,8 @@ class VariantEngine:
         gR, gam = self._gamma_R(T2, ya)
         N = nrel * math.sqrt(self.T2d * self.gR_d / (T2 * gR))
         u = (self.igv_des - igv) / IGV_SPAN
-        foul = FoulingShape(dW=m.foul_dW) if m.foul_dW else CLEAN
+        foul = FoulingShape(dW=m.foul_dW, pr_ratio=v.foul_pr_ratio,
+                            eta_ratio=v.foul_eta_ratio) if m.foul_dW else CLEAN
         w_n, pr1_n, eta_n = compressor_unscaled(s, N, beta, u, foul)
         if design is None:
             # W2 = c P2: corrected flow from the map; inlet loss quadratic in flow (rho u^2)

@@ -107,7 +107,13 @@ RANGES: dict[str, tuple[float, float, str]] = {
     "off_P7": (-0.001, 0.001, "transmitter accuracy (fraction)"),
     "off_Wf": (-0.005, 0.005, "fuel meter accuracy 0.5 % (fraction)"),
     "off_Ngen": (-0.002, 0.002, "IEC 60688 class 0.2 power transducer (fraction)"),
+    # fouling signature of this unit (drawn from their own stream: the others are unchanged)
+    "foul_eta_ratio": (0.3, 1.0, "assumption (Mathioudakis et al. 2024, Energies 17:3409: "
+                       "the efficiency / flow-capacity ratio of fouling differs by engine)"),
+    "foul_pr_ratio": (0.3, 0.9, "assumption (Saravanamuttoo & Lakshminarasimha 1985, ASME "
+                      "85-GT-153: fouled stages lower the pressure ratio), per flow loss"),
 }
+FOULING_KEYS = ("foul_eta_ratio", "foul_pr_ratio")
 RAKE_SIZES = (12, 18, 24)  # 9E exhaust thermocouples (GE Mark VI: 18-27 on 7E/9E)
 
 
@@ -187,6 +193,8 @@ class Variant:
     off_P7: float = 0.0
     off_Wf: float = 0.0
     off_Ngen: float = 0.0
+    foul_eta_ratio: float = 0.7
+    foul_pr_ratio: float = 0.6
     rake_n: int = 18
     # fixed (not drawn): rated generator output and apparent power
     p_rated: float = 127.5e6  # W (150 MVA at pf 0.85)
@@ -203,8 +211,11 @@ class Variant:
         if not isinstance(seed, (int, np.integer)) or seed < 0:
             raise InputError(f"variant seed must be a non-negative integer, got {seed!r}")
         rng = np.random.default_rng([int(seed), 9001])
-        vals = {k: float(rng.uniform(lo, hi)) for k, (lo, hi, _) in RANGES.items()}
+        vals = {k: float(rng.uniform(lo, hi)) for k, (lo, hi, _) in RANGES.items()
+                if k not in FOULING_KEYS}
         vals["rake_n"] = int(rng.choice(RAKE_SIZES))
+        rng_f = np.random.default_rng([int(seed), 9003])
+        vals.update({k: float(rng_f.uniform(*RANGES[k][:2])) for k in FOULING_KEYS})
         return replace(cls(), seed=int(seed), **vals)
 
     def as_dict(self) -> dict:
