@@ -272,3 +272,73 @@ def test_score_joins_several_folders_without_colliding_case_numbers(tmp_path):
     assert one["cases"] == 1 and one["top1_accuracy"] == 1.0
     assert both["cases"] == 2 and both["top1_accuracy"] == 0.5
     assert both["false_alarm_rate"] == 0.5 and both["none_cases"] == 2
+
+
+def _partial(shrinkage: float, rms_after_over_noise: float):
+    """A significant candidate (every other check passes) with the given shrinkage and
+    held-out RMS after / noise level in each of two channels."""
+    from gt_twin.gap.scoring import ChannelScore
+
+    s = _score("ambient_humidity", 100.0)
+    s.shrinkage = shrinkage
+    s.channels = {c: ChannelScore(rms_before=5e-3, rms_after=rms_after_over_noise * 1e-3,
+                                  noise=1e-3, shrinkage_raw=0.5, shrinkage=shrinkage)
+                  for c in ("T3", "P3")}
+    return s
+
+
+def test_a_partial_fit_does_not_count_unless_little_is_left():
+    """The verdict rule of session 5 (docs/gap.md §10): >= 75 % removed, or <= 0.5 noise
+    levels of systematic RMS left (RMS over channels)."""
+    from gt_twin.gap.scoring import significance_checks, significant
+
+    # after = sqrt(5) noise levels: excess sqrt(5 - 1) = 2 noise levels left per channel
+    wrong = _partial(0.46, math.sqrt(5.0))
+    assert wrong.left == pytest.approx(2.0)
+    assert not significant(wrong, 10)
+    (c,) = [c for c in significance_checks(wrong, 10) if c.name == "explains"]
+    assert not c.passed and "46%" in c.text and "2.00" in c.text
+    # after = sqrt(1.09) noise levels: 0.3 left; a 46 % fit of a small gap counts
+    small = _partial(0.46, math.sqrt(1.09))
+    assert small.left == pytest.approx(0.3) and significant(small, 10)
+    assert significant(_partial(0.80, math.sqrt(5.0)), 10)  # most of it removed
+    assert not significant(_partial(0.74, math.sqrt(1.36)), 10)  # 0.6 left, 74 %
+
+
+def test_verdict_rejects_a_partial_fit_accepted_as_within_the_noise():
+    """Seed 14 case 7 of docs/gap.md §10: ambient_humidity removing 46 % with residuals
+    'within the noise' was named; now the null residuals, not noise, give unexplained."""
+    from gt_twin.gap.scoring import NoiseTest, verdict
+
+    def test(p: float) -> dict:
+        return {"T3": NoiseTest("T3", 0.0, 1.0, 0.0, 1.0, p, 1.0, 1.0, 1.0, 1.0, 5.0)}
+
+    wrong = _partial(0.46, math.sqrt(5.0))
+    v, reason, chosen = verdict([wrong], test(0.0), lambda s: test(1.0))
+    assert (v, chosen) == ("unexplained", None) and "not noise" in reason
+    right = _partial(0.88, math.sqrt(1.5))
+    v, reason, chosen = verdict([right], test(0.0), lambda s: test(1.0))
+    assert v == "ambient_humidity" and chosen is right and "within the noise" in reason
+
+
+def test_saturating_fouling_signature_is_fitted():
+    """compressor_fouling[sat]: flow x (1 - d), efficiency x (1 - r_eta d), (PR - 1) x
+    (1 - r_pi d), d = dW0 + dW_inf (1 - e^(-t/tau)); at t = tau, d = 0.01 + 0.02 x 0.6321206."""
+    from gt_twin.gap.candidates import Candidate
+    from gt_twin.model import layout as L
+
+    c = Candidate("compressor_fouling", shape="sat")
+    assert c.n_params == 5 and c.label == "compressor_fouling[sat]"
+    e = c.effect({"dW0": 0.01, "dW_inf": 0.02, "tau_s": 100.0, "eta_ratio": 0.8,
+                  "pi_ratio": 0.4})
+    p = e.model_changes(100.0)["p"]
+    d = 0.01 + 0.02 * 0.6321206
+    assert p[L.P_CM_SF_W] == pytest.approx(1.0 - d, abs=1e-8)
+    assert p[L.P_CM_SF_ETA] == pytest.approx(1.0 - 0.8 * d, abs=1e-8)
+    assert p[L.P_CM_SF_PI] == pytest.approx(1.0 - 0.4 * d, abs=1e-8)
+    # starts: the library's ratio 0.5 and no PR loss, i.e. the earlier sat candidate
+    assert {(s["eta_ratio"], s["pi_ratio"]) for s in c.starts()} == {(0.5, 0.0)}
+    # the candidate's bounds contain the variant's drawn range (0.3-1, 0.3-0.9) with room
+    b = c.spec.bounds_dict
+    assert b["eta_ratio"][0] < 0.3 and b["eta_ratio"][1] > 1.0
+    assert b["pi_ratio"][0] <= 0.0 and b["pi_ratio"][1] > 0.9

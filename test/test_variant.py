@@ -428,3 +428,28 @@ def test_counterfactual_signature_is_zero_before_the_effect():
     wf, ng = np.mean(cf.signature["Wf"][late]), np.mean(cf.signature["Ngen"][late])
     assert wf > 0.001 or (wf < 0.0 and ng < -0.002), (wf, ng)
     assert cf.summary()["P3"]["max_abs"] > 0.002
+
+
+def test_fouling_ratios_are_drawn_and_leave_the_other_draws_alone():
+    """foul_eta_ratio / foul_pr_ratio come from their own stream: seed 7's map_a and rake
+    size are the values drawn before they were added (commit 47a81ba: 2.798146915738284,
+    12), and the ratios lie in their stated ranges and differ between units."""
+    a, b = Variant.draw(7), Variant.draw(8)
+    assert a.map_a == 2.798146915738284 and a.rake_n == 12
+    assert a.off_Ngen == pytest.approx(9.291686131072431e-05, rel=1e-12)
+    for v in (a, b):
+        assert 0.3 <= v.foul_eta_ratio <= 1.0 and 0.3 <= v.foul_pr_ratio <= 0.9
+    assert a.foul_eta_ratio != b.foul_eta_ratio
+    assert Variant.nominal().foul_eta_ratio == 0.7 and Variant.nominal().foul_pr_ratio == 0.6
+
+
+def test_fouling_ratio_of_the_unit_acts_on_the_plant(nominal):
+    """A unit whose fouling costs more efficiency per flow loss runs hotter and burns more
+    fuel at the same load; without fouling both units are the same."""
+    from dataclasses import replace
+
+    hi = VariantEngine(replace(Variant.nominal(), foul_eta_ratio=1.0))
+    lo = VariantEngine(replace(Variant.nominal(), foul_eta_ratio=0.3))
+    assert _load_point(hi).T7 == pytest.approx(_load_point(lo).T7, abs=1e-9)
+    fh, fl = _load_point(hi, Mods(foul_dW=0.03)), _load_point(lo, Mods(foul_dW=0.03))
+    assert fh.T7 > fl.T7 + 1.0 and fh.Wf > fl.Wf

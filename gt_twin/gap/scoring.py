@@ -311,8 +311,9 @@ def verdict(ranking: list[Score], tests: dict[str, NoiseTest],
     null model's noise tests.
 
     ``after(score)`` gives the noise tests of the residuals with that candidate added. The
-    best significant candidate is the verdict when it removes at least ``SHRINK_HIGH`` of
-    the systematic RMS or leaves residuals within the noise; otherwise ``unexplained``.
+    best significant candidate (which explains the gap, :func:`explains`) is the verdict
+    when it removes at least ``SHRINK_HIGH`` of the systematic RMS or leaves residuals
+    within the noise; otherwise ``unexplained``.
     """
     sig = [s for s in ranking if significant(s, len(ranking), alpha)]
     if sig:
