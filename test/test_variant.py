@@ -450,6 +450,6 @@ def test_fouling_ratio_of_the_unit_acts_on_the_plant(nominal):
 
     hi = VariantEngine(replace(Variant.nominal(), foul_eta_ratio=1.0))
     lo = VariantEngine(replace(Variant.nominal(), foul_eta_ratio=0.3))
-    assert _load_point(hi).T7 == pytest.approx(_load_point(lo).T7, abs=1e-9)
+    assert abs(_load_point(hi).T7 - _load_point(lo).T7) < 1e-9
     fh, fl = _load_point(hi, Mods(foul_dW=0.03)), _load_point(lo, Mods(foul_dW=0.03))
     assert fh.T7 > fl.T7 + 1.0 and fh.Wf > fl.Wf

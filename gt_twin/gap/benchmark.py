@@ -522,7 +522,9 @@ def dask_client(scheduler: str | None, workers: int) -> Any:
         return None
     if scheduler:
         return Client(scheduler)
-    return Client(LocalCluster(n_workers=workers, threads_per_worker=1, processes=True))
+    # no dashboard: by default it listens on every interface (port 8787)
+    return Client(LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                               dashboard_address=None))
 
 
 def run_variant(out: str | Path, seed: int, start: int, cases: int, *,
