@@ -122,6 +122,7 @@ def test_saturating_shapes_are_extra_candidates_of_the_same_effects():
     import math
 
     from gt_twin.gap.candidates import SHAPES, library_candidates
+    from gt_twin.model import layout as L
     from gt_twin.plant import effects as E
 
     base = library_candidates(shapes=())
@@ -130,15 +131,22 @@ def test_saturating_shapes_are_extra_candidates_of_the_same_effects():
     assert len(full) == len(base) + 2 and len(SHAPES) == 3
     assert {c.label for c in extra} == {"compressor_fouling[sat]", "inlet_filter_dp[sat]"}
     for c in extra:
-        assert c.n_params == 3  # level, asymptote, time constant: BIC counts them all
+        # level, asymptote, time constant (+ fouling's efficiency and pressure-rise ratios,
+        # session 5): BIC counts them all
+        assert c.n_params == (5 if c.name == "compressor_fouling" else 3)
         assert c.spec.hooks == E.EFFECTS[c.name].hooks
         assert len(c.starts()) == 4
     foul = next(c for c in extra if c.name == "compressor_fouling")
-    e = foul.effect({"dW0": 0.01, "dW_inf": 0.02, "tau_s": 100.0})
+    # with the library's ratio (0.5) and no pressure-rise loss it is the library's law
+    e = foul.effect({"dW0": 0.01, "dW_inf": 0.02, "tau_s": 100.0, "eta_ratio": 0.5,
+                     "pi_ratio": 0.0})
     # at t = tau the level is 0.01 + 0.02 (1 - 1/e) = 0.0226424; the library's law there
     lib = E.build_effect("compressor_fouling", {"dW0": 0.0226424, "dW_rate": 0.0})
     assert e.loss(100.0) == pytest.approx(0.0226424, rel=1e-6)
-    assert e.model_changes(100.0)["p"] == pytest.approx(lib.model_changes(0.0)["p"], rel=1e-6)
+    got = e.model_changes(100.0)["p"]
+    want = lib.model_changes(0.0)["p"]
+    assert {k: got[k] for k in want} == pytest.approx(want, rel=1e-6)
+    assert set(got) - set(want) == {L.P_CM_SF_PI} and got[L.P_CM_SF_PI] == 1.0
     assert e.loss(-5.0) == pytest.approx(0.01)  # before the origin: the start level
     filt = next(c for c in extra if c.name == "inlet_filter_dp")
     f = filt.effect({"dP0": 200.0, "dP_inf": 800.0, "tau_s": 60.0})
