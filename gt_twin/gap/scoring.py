@@ -45,9 +45,9 @@ MATERIAL_TEST = 0.5  # a bias or trend of the null residual must reach this many
 SHRINK_HIGH = 0.9  # an effect removing this much is the verdict even if structure is left
 # A significant candidate must remove this much of the systematic RMS, or leave at most
 # LEFT_MAX noise levels of it (RMS over channels), to count. Measured (docs/gap.md §10,
-# "Session 5"): right names accepted as "within the noise" removed 87-95 % on the variant
-# plant; wrong ones 46 % and 56 %; on the twin plant right names removing 46-74 % left
-# 0.07-0.21 noise levels per channel, the 46 % wrong one 0.95.
+# session 5): right names accepted as "within the noise" removed 87-95 % on the variant
+# plant, wrong ones 46 % (0.95 noise levels left) and 56 %; on the twin plant right names
+# removing 46-74 % left 0.07-0.21 noise levels.
 SHRINK_NOISE = 0.75
 LEFT_MAX = 0.5
 BLOCK_S = 10.0  # s, block length of the low-frequency test
