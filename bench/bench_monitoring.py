@@ -139,7 +139,7 @@ def _log(args, unit: int, kind: str, row: dict) -> None:
 def run_unit(unit: int, args) -> dict:
     wall0 = time.perf_counter()
     eng = Engine()
-    cfg = RM.MonitorConfig(gate=not args.no_gate)
+    cfg = RM.MonitorConfig(gate=not args.no_gate, offset_confidence=args.offset_confidence)
     refs = _reference_days(unit, args)
     t0_ref = float(np.mean(refs[0].U[:, 0]))
     spec = TwinSpec(widened(eng), CorrectionFactors(), dstep=args.dstep, mode="grid")
@@ -208,6 +208,9 @@ def main() -> None:
                     "daily (the profile; the earlier design)")
     ap.add_argument("--span-mw", type=float, nargs=2, default=(50.0, 135.0))
     ap.add_argument("--no-gate", action="store_true", help="detectors never hold")
+    ap.add_argument("--offset-confidence", type=float,
+                    default=RM.MonitorConfig.offset_confidence,
+                    help="upper confidence level of the day-to-day offset sd (0: estimate)")
     ap.add_argument("--effect-units", type=int, default=3)
     ap.add_argument("--effect-hours", type=float, default=3.0)
     ap.add_argument("--effect-start-h", type=float, default=1.0)

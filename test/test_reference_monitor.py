@@ -372,3 +372,17 @@ def test_coverage_gate_holds_outside_the_reference_and_says_why():
     assert not out["held"][tb < 1100].any()
     free = RM.run_blocks(model, X, Y, tb, RM.MonitorConfig(gate=False), T0)
     assert not free["held"].any() and free["ewma"][(tb >= 1500) & (tb < 2400), 0].max() >= WARN
+
+
+def test_offset_sd_bound_covers_the_true_sd_at_its_confidence() -> None:
+    """The offset sd's upper bound from k leave-one-out offsets is at least the true sd in
+    the stated fraction of draws (Monte-Carlo: 20000 sets of k normal offsets, sd 1)."""
+    rng = np.random.default_rng(5)
+    for k, conf in ((2, 0.8), (4, 0.8), (4, 0.5)):
+        d = rng.standard_normal((20000, k))
+        est = np.sqrt(np.mean(d * d, axis=1))
+        cover = np.mean(RM.offset_sd_bound(est, k, conf) >= 1.0)
+        assert abs(cover - conf) < 0.015, (k, conf, cover)  # MC se 0.003-0.004
+    x = np.array([0.2, 0.0])
+    assert np.array_equal(RM.offset_sd_bound(x, 0, 0.8), x)
+    assert np.array_equal(RM.offset_sd_bound(x, 3, 0.0), x)

@@ -271,6 +271,9 @@ class MonitorConfig:
     gate: bool = True  # hold the detectors outside the reference's coverage
     gate_load_margin: float = DM.LOAD_MARGIN  # of 120 MW, on load and load changes
     gate_t0_margin_k: float = DM.T0_MARGIN_K  # K, on ambient
+    # the day-to-day offset sd enters the thresholds at this one-sided upper confidence
+    # bound (chi-square, dof = the leave-one-out estimates); 0: the estimate itself
+    offset_confidence: float = 0.8
 
     def __post_init__(self) -> None:
         if self.method not in ("ewma", "cusum", "mewma"):
@@ -280,6 +283,8 @@ class MonitorConfig:
         for k in ("ewma_lambda", "mewma_lambda"):
             if not 0.0 < getattr(self, k) <= 1.0:
                 raise ValueError(f"{k} must be in (0, 1]")
+        if not 0.0 <= self.offset_confidence < 1.0:
+            raise ValueError("offset_confidence must be in [0, 1)")
         if self.learn_s < DM.MIN_BLOCKS * BLOCK_S or self.relearn_s < DM.MIN_BLOCKS * BLOCK_S:
             raise ValueError(f"learn_s and relearn_s must be >= {DM.MIN_BLOCKS * BLOCK_S:g} s")
 
@@ -350,6 +355,7 @@ class ReferenceModel:
     source: str = ""
     z_sd: dict[str, float] = field(default_factory=dict)  # sd of z on the reference
     offset_sd: np.ndarray | None = None  # (C,) day-to-day offset of z (leave-one-out)
+    offset_dof: int = 0  # number of leave-one-out offsets offset_sd was estimated from
 
     def standardise(self, X: np.ndarray, Y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Block features X (K, p) and residual block means Y (K, C) -> (u, e)."""
@@ -487,7 +493,7 @@ def learn_model(refs: Sequence[tuple[BagData, np.ndarray, np.ndarray]],
     offset_sd = np.sqrt(np.mean(np.square(offs), axis=0)) if offs else np.zeros(len(channels))
     return ReferenceModel(channels=tuple(channels), discrepancy=disc, phi=phi, noise_var=nv,
                           corr=C, blocks=int(Z.shape[0]), source=source, z_sd=z_sd,
-                          offset_sd=offset_sd)
+                          offset_sd=offset_sd, offset_dof=len(offs))
 
 
 # ------------------------------------------------------------------ detectors on z
@@ -514,15 +520,32 @@ class _Hyst:
         return self.level
 
 
+def offset_sd_bound(sd: np.ndarray, dof: int, confidence: float) -> np.ndarray:
+    """One-sided upper confidence bound of offset sds estimated as the RMS of ``dof``
+    zero-mean normal offsets: sd sqrt(dof / chi2_{1-confidence}(dof)) (the chi-square
+    interval of a variance). Thresholds set with it keep the in-control ARL at least at
+    its target with probability ``confidence`` despite few reference periods (guaranteed
+    in-control performance: Goedhart, Schoonhoven & Does 2017, J. Qual. Technol. 49:155;
+    Jensen et al. 2006, J. Qual. Technol. 38:349). dof < 1 or confidence 0: sd itself."""
+    sd = np.asarray(sd, dtype=float)
+    if dof < 1 or confidence <= 0.0:
+        return sd
+    from scipy.stats import chi2
+
+    return sd * float(np.sqrt(dof / chi2.ppf(1.0 - confidence, dof)))
+
+
 class BlockDetectors:
     """EWMA, CUSUM per channel and MEWMA across channels on whitened blocks z (C,)."""
 
     def __init__(self, channels: Sequence[str], corr: np.ndarray, cfg: MonitorConfig,
-                 offset_sd: np.ndarray | None = None) -> None:
+                 offset_sd: np.ndarray | None = None, offset_dof: int = 0) -> None:
         self.channels = tuple(channels)
         self.cfg = cfg
         C = len(self.channels)
         sd = np.zeros(C) if offset_sd is None else np.asarray(offset_sd, dtype=float)
+        sd = offset_sd_bound(sd, offset_dof, cfg.offset_confidence)
+        self.offset_sd_used = sd
         self.thr_ch = [thresholds(cfg, C, float(x)) for x in sd]  # per channel
         w, Q = np.linalg.eigh(0.5 * (corr + corr.T))
         self.decor = Q @ np.diag(1.0 / np.sqrt(np.maximum(w, 1e-3))) @ Q.T  # R^-1/2
@@ -603,7 +626,7 @@ def run_blocks(model: ReferenceModel, X: np.ndarray, Y: np.ndarray, tb: np.ndarr
     mid = 0.5 * sum(model.discrepancy.ranges["T0"])
     held, _ = model.gate(X, np.full(X.shape[0], mid) if T0 is None else T0, cfg)
     z = _ar1_z(u, tb, model.phi, np.concatenate([[False], held[:-1]]))
-    det = BlockDetectors(model.channels, model.corr, cfg, model.offset_sd)
+    det = BlockDetectors(model.channels, model.corr, cfg, model.offset_sd, model.offset_dof)
     K, C = u.shape
     out = {"ewma": np.zeros((K, C), dtype=np.int8), "cusum": np.zeros((K, C), dtype=np.int8),
            "mewma": np.zeros(K, dtype=np.int8), "z": z, "held": held}
@@ -755,7 +778,8 @@ class ReferenceMonitor:
     # -------------------------------------------------------------- set-up
     def _use(self, model: ReferenceModel) -> None:
         self.model = model
-        self.det = BlockDetectors(self.channels, model.corr, self.cfg, model.offset_sd)
+        self.det = BlockDetectors(self.channels, model.corr, self.cfg, model.offset_sd,
+                                  model.offset_dof)
         self._u_prev = None
         for v in self.views.values():
             v.mean = 0.0
