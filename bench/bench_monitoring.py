@@ -191,7 +191,13 @@ def run_unit(unit: int, args) -> dict:
 
 
 def _pct(x: list[float], q: float) -> float | None:
-    return float(np.percentile(x, q)) if x else None
+    """q-th percentile of delays (min) with non-detections as inf: the next order statistic
+    up (no interpolation towards an undetected case); None when that is a non-detection
+    (JSON has no inf) or there are no cases."""
+    if not x:
+        return None
+    v = float(np.percentile(np.asarray(x, dtype=float), q, method="higher"))
+    return v if math.isfinite(v) else None
 
 
 def main() -> None:
