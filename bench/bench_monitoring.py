@@ -191,13 +191,17 @@ def run_unit(unit: int, args) -> dict:
 
 
 def _pct(x: list[float], q: float) -> float | None:
-    """q-th percentile of delays (min) with non-detections as inf: the next order statistic
-    up (no interpolation towards an undetected case); None when that is a non-detection
-    (JSON has no inf) or there are no cases."""
+    """q-th percentile of delays (min), non-detections as inf: linear between the order
+    statistics (numpy's default); None when it needs a non-detection (JSON has no inf;
+    numpy would give inf or NaN from inf - inf) or there are no cases."""
     if not x:
         return None
-    v = float(np.percentile(np.asarray(x, dtype=float), q, method="higher"))
-    return v if math.isfinite(v) else None
+    xs = sorted(float(v) for v in x)
+    pos = q / 100.0 * (len(xs) - 1)
+    lo, hi = math.floor(pos), math.ceil(pos)
+    if not math.isfinite(xs[hi]):
+        return None
+    return xs[lo] + (xs[hi] - xs[lo]) * (pos - lo)
 
 
 def main() -> None:
