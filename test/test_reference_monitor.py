@@ -9,7 +9,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gt_twin.errors import InputError
 from gt_twin.gap.data import BagData
 from gt_twin.twin import reference_monitor as RM
 from gt_twin.twin.monitoring import OK, WARN
@@ -210,15 +209,6 @@ def test_alarms_message_is_json_with_active_and_history():
     assert body["history"][0]["event"] == "raised"
     assert RM.alarms_message(None, "x", "y") is None
     assert RM.relearn_request(None)[0] is False
-
-
-def test_a_missing_reference_is_one_input_error(tmp_path):
-    with pytest.raises(InputError, match="no such bag"):
-        RM.resolve_reference(str(tmp_path / "nope"))
-    rec = tmp_path / "rec.yaml"
-    rec.write_text("factors: {Com_W: 1.0}\n")
-    with pytest.raises(InputError, match="must name the bag"):
-        RM.resolve_reference(str(rec))
 
 
 def test_replay_with_a_learned_reference_keeps_a_healthy_bag_out_of_error():

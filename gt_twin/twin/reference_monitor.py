@@ -1092,53 +1092,22 @@ def twin_residuals(bag: BagData, spec: Any, run_twin: Any, at_measurements: Any
     return R, ok & np.all(np.isfinite(R), axis=1)
 
 
-REFERENCE_BAG_KEYS = ("reference_bag", "bag", "source_bag", "bags")
-
-
-def resolve_reference(path: str) -> tuple[str, Any]:
-    """A reference given as a bag (directory or .mcap) or as a calibration record (YAML /
-    JSON with the factors and the bag it was made from under one of
-    ``REFERENCE_BAG_KEYS``): returns (bag path, factors of the record or None)."""
-    from pathlib import Path
-
-    from gt_twin.errors import InputError
-
-    p = Path(path)
-    if not p.exists():
-        raise InputError(f"reference {path}: no such bag or record")
-    if p.is_dir() or p.suffix == ".mcap":
-        return str(p), None
-    from gt_twin.twin.factors import _read_yaml, load_calibration
-
-    data = _read_yaml(p)
-    bag = None
-    if isinstance(data, dict):
-        for k in REFERENCE_BAG_KEYS:
-            v = data.get(k)
-            if isinstance(v, list) and v:
-                v = v[0]
-            if isinstance(v, str) and v:
-                cand = Path(v) if Path(v).is_absolute() else (p.parent / v)
-                bag = str(cand if cand.exists() else Path(v))
-                break
-    if bag is None or not Path(bag).exists():
-        raise InputError(f"reference {path}: a calibration record must name the bag it "
-                         f"was made from ({' / '.join(REFERENCE_BAG_KEYS)}); found "
-                         f"{bag or 'none'}")
-    factors, _ = load_calibration(p)
-    return bag, factors
-
-
 def learn_for_runtime(rt: Any, reference: str, cfg: MonitorConfig | None = None,
                       namespace: str | None = None) -> ReferenceMonitor:
-    """Learn ``reference`` (bag or record, :func:`resolve_reference`) for the twin runtime
-    ``rt`` (its mode, engine, step and factors unless the record has its own) and switch
-    the runtime's detectors to it."""
-    bag, factors = resolve_reference(reference)
-    model = reference_from_bag(bag, factors if factors is not None else rt.factors, rt.mode,
-                               rt.engine, namespace, settle_s=max(rt.config.settle_time, 5.0),
-                               dstep=float(rt.model.dstep),
-                               kind=str(getattr(rt.model, "kind", "icv")))
+    """Learn ``reference`` (a bag, or a record: the calibrator's reference window or the bag
+    a record names; :func:`gt_twin.twin.reference_source.resolve_reference`) for the twin
+    runtime ``rt`` (its mode, engine, step and factors unless the record has its own) and
+    switch the runtime's detectors to it."""
+    from gt_twin.errors import InputError
+    from gt_twin.twin.reference_source import load_reference_data, resolve_reference
+
+    src = resolve_reference(reference)
+    bag = load_reference_data(src, rt.engine, rt.mode, namespace)
+    model = reference_from_data(bag, src.factors if src.factors is not None else rt.factors,
+                                rt.mode, rt.engine, settle_s=max(rt.config.settle_time, 5.0),
+                                dstep=float(rt.model.dstep),
+                                kind=str(getattr(rt.model, "kind", "icv")), source=src.label,
+                                error=InputError)
     return rt.use_reference(model, cfg)
 
 
