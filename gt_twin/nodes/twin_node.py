@@ -381,8 +381,9 @@ class TwinNode(LifecycleNode):
             dp(f"correction.{name}", getattr(base, name),
                _float(f"correction factor {name} (Table 4 range; effective at the next "
                       "step boundary, blended over factor_ramp)", lo, hi))
-        dp("reference", "", _str("healthy reference bag (or the calibration record made "
-                                 "from one): residuals judged against it "
+        dp("reference", "", _str("healthy reference bag, or a calibration record (the "
+                                 "calibrator's: its reference window and factors): "
+                                 "residuals judged against it "
                                  "(docs/monitoring.md); empty: the detectors learn as before"))
         dp("stale_timeout", 2.0, _float("s of wall time without a valid input -> STALE",
                                         0.01, 3600.0))
