@@ -617,43 +617,73 @@ class CalibratorNode(LifecycleNode):
     def _apply(self, status: RunStatus, runtime: CalibratorRuntime,
                outcome: CalibrationOutcome, current: CorrectionFactors, target: str,
                timeout: float, verify_timeout: float) -> RunStatus:
-        """Push the accepted factors in one atomic call, wait until twin/correction shows
-        them, then write the record; otherwise restore the previous factors, no record."""
-        if self.get_parameter("push").value == "record":
-            return self._apply_record(status, runtime, outcome, current, target, timeout,
-                                      verify_timeout)
+        """Hand the accepted factors to the twin in one atomic call (``push``: its
+        ``correction.<f>`` parameters, or the signed record as its ``calibration_record``),
+        wait until twin/correction shows them, then write the record. A push the twin took
+        but did not show is undone (the previous factors, pushed the same way); no record."""
+        as_record = self.get_parameter("push").value == "record"
         new = outcome.factors.as_dict()
+        assert outcome.record is not None
+        now = time.time()
+        topic = _correction_topic(target)
+        applied = {"applied": {"target_node": target, "time_utc": _iso(now),
+                               "pushed_as": "calibration_record" if as_record
+                               else "parameters",
+                               "verified_on": self.resolve_topic_name(topic)}}
+        try:
+            record = self._signed({**outcome.record, **applied}, runtime.config.engine_config)
+        except ConfigError as exc:
+            return replace(status, code="signing_failed", level=ERROR, accepted=False,
+                           reason=f"record not signed: {exc}; nothing pushed")
+        if as_record:
+            what = "the signed record"
+            undo_record = {"factors": current.as_dict(), "restores": "previous factors after "
+                           "an unverified push", "created": datetime.now(
+                               timezone.utc).isoformat(timespec="seconds")}
+
+            def push() -> tuple[bool, str]:
+                return self._push_record(record, timeout)
+
+            def undo() -> tuple[bool, str]:
+                return self._push_record(self._signed(undo_record,
+                                                      runtime.config.engine_config), timeout)
+        else:
+            what = "the new factors"
+
+            def push() -> tuple[bool, str]:
+                return self._push(new, timeout)
+
+            def undo() -> tuple[bool, str]:
+                return self._push(current.as_dict(), timeout)
         with self._corr:
             seq0 = self._corr_seq
-        pushed, why = self._push(new, timeout)
+        pushed, why = push()
         if not pushed:
             return replace(status, code="push_failed", level=ERROR, accepted=False,
-                           reason=f"new calibration not applied to {target}: {why}; "
-                                  "nothing changed (atomic set); no record written")
+                           reason=f"{what} not applied by {target}: {why}; nothing "
+                                  "changed (atomic set); no record written")
         seen = self._wait_correction(new, seq0, verify_timeout)
         if seen is not None:
-            restored, why_back = self._push(current.as_dict(), timeout)
-            back = ("previous factors restored" if restored else
+            back, why_back = undo()
+            note = ("previous factors restored" if back else
                     f"restoring the previous factors failed: {why_back}")
             return replace(status, code="not_verified", level=ERROR, accepted=False,
-                           reason=f"{target} took the parameters but its "
-                                  f"{_correction_topic(target)} did not show them within "
-                                  f"{verify_timeout:g} s ({seen}); {back}; no record written")
-        now = time.time()
+                           reason=f"{target} took {what} but its {topic} did not show "
+                                  f"them within {verify_timeout:g} s ({seen}); {note}; no "
+                                  "record written")
         self._calibrated_at = now
         status = replace(status, verified=True, factors=tuple(new.items()))
-        applied = {"applied": {"target_node": target, "time_utc": _iso(now),
-                               "verified_on": self.resolve_topic_name(
-                                   _correction_topic(target))}}
+        from gt_twin.calibration.calibrate import write_record
+
         try:
-            path = self._write_record(runtime, outcome, applied)
-        except (OSError, ConfigError) as exc:
+            path = write_record(runtime.config.record_path, record)
+        except OSError as exc:
             return replace(status, applied=True, code="record_write_failed", level=ERROR,
                            reason=f"applied to {target}, but writing "
                                   f"{runtime.config.record_path} failed: {exc}")
         return replace(status, applied=True, record_path=str(path),
-                       reason=f"{outcome.reason}; applied to {target} and verified on "
-                              f"{_correction_topic(target)}")
+                       reason=f"{outcome.reason}; {what} applied to {target} and verified "
+                              f"on {topic}")
 
     # ------------------------------------------------------------------ signed records
     def _signing_key(self, overrides: Sequence[Any] = ()) -> Any:
@@ -680,15 +710,6 @@ class CalibratorNode(LifecycleNode):
             if key is not None or self._unit_id() else dict(record)
         return sec.sign_record(out, key) if key is not None else out
 
-    def _write_record(self, runtime: CalibratorRuntime, outcome: CalibrationOutcome,
-                      applied: dict[str, Any]) -> Path:
-        from gt_twin.calibration.calibrate import write_record
-
-        assert outcome.record is not None
-        return write_record(runtime.config.record_path,
-                            self._signed({**outcome.record, **applied},
-                                         runtime.config.engine_config))
-
     def _push_record(self, record: dict[str, Any], timeout: float) -> tuple[bool, str]:
         """Hand ``record`` to the twin as its calibration_record (one atomic set)."""
         text = yaml.safe_dump(record, sort_keys=False)
@@ -700,57 +721,6 @@ class CalibratorNode(LifecycleNode):
             return False, f"set_parameters_atomically not answered within {timeout:g} s"
         return bool(resp.result.successful), resp.result.reason or (
             "" if resp.result.successful else "refused")
-
-    def _apply_record(self, status: RunStatus, runtime: CalibratorRuntime,
-                      outcome: CalibrationOutcome, current: CorrectionFactors, target: str,
-                      timeout: float, verify_timeout: float) -> RunStatus:
-        """push:=record: sign the record, hand it to the twin, wait until twin/correction
-        shows its factors, then write it; a record the twin took but did not show is undone
-        by a (signed) record of the previous factors."""
-        new = outcome.factors.as_dict()
-        assert outcome.record is not None
-        now = time.time()
-        applied = {"applied": {"target_node": target, "time_utc": _iso(now),
-                               "pushed_as": "calibration_record",
-                               "verified_on": self.resolve_topic_name(
-                                   _correction_topic(target))}}
-        try:
-            record = self._signed({**outcome.record, **applied}, runtime.config.engine_config)
-        except ConfigError as exc:
-            return replace(status, code="signing_failed", level=ERROR, accepted=False,
-                           reason=f"record not signed: {exc}; nothing pushed")
-        with self._corr:
-            seq0 = self._corr_seq
-        pushed, why = self._push_record(record, timeout)
-        if not pushed:
-            return replace(status, code="push_failed", level=ERROR, accepted=False,
-                           reason=f"record not applied by {target}: {why}; nothing "
-                                  "changed; no record written")
-        seen = self._wait_correction(new, seq0, verify_timeout)
-        if seen is not None:
-            undo = {"factors": current.as_dict(), "restores": "previous factors after an "
-                    "unverified push", "created": datetime.now(timezone.utc).isoformat(
-                        timespec="seconds")}
-            back, why_back = self._push_record(self._signed(undo, runtime.config.engine_config),
-                                               timeout)
-            note = "previous factors restored" if back else f"restoring failed: {why_back}"
-            return replace(status, code="not_verified", level=ERROR, accepted=False,
-                           reason=f"{target} took the record but its "
-                                  f"{_correction_topic(target)} did not show it within "
-                                  f"{verify_timeout:g} s ({seen}); {note}; no record written")
-        self._calibrated_at = now
-        status = replace(status, verified=True, factors=tuple(new.items()))
-        from gt_twin.calibration.calibrate import write_record
-
-        try:
-            path = write_record(runtime.config.record_path, record)
-        except OSError as exc:
-            return replace(status, applied=True, code="record_write_failed", level=ERROR,
-                           reason=f"applied to {target}, but writing "
-                                  f"{runtime.config.record_path} failed: {exc}")
-        return replace(status, applied=True, record_path=str(path),
-                       reason=f"{outcome.reason}; signed record applied to {target} and "
-                              f"verified on {_correction_topic(target)}")
 
     def _wait_correction(self, factors: dict[str, float], seq0: int, timeout: float
                          ) -> str | None:
