@@ -62,9 +62,11 @@ METHODS = ("ewma", "cusum", "mewma")
 SETTLE_S = 60.0  # s after the twin's first trim not used
 
 
-def _day_seed(unit: int, k: int, t0_ref: float, season_k: float, profile: str) -> int:
-    """The first seed from unit*1000 + 100 + 10 k whose day-mean ambient is within season_k."""
-    s = unit * 1000 + 100 + 10 * k
+def _day_seed(unit: int, k: int, t0_ref: float, season_k: float, profile: str,
+              base: int = 0) -> int:
+    """The first seed from base + unit*1000 + 100 + 10 k whose day-mean ambient is within
+    season_k."""
+    s = base + unit * 1000 + 100 + 10 * k
     while True:
         p = make_profile(profile, 86400.0, s, 60.0)
         if abs(float(np.mean(p.T0)) - t0_ref) <= season_k:
@@ -72,13 +74,62 @@ def _day_seed(unit: int, k: int, t0_ref: float, season_k: float, profile: str) -
         s += 1
 
 
+def _cached(args, key: str, make):
+    """``make()`` (a bag), or its pickle under ``--cache DIR`` (the simulated plant only:
+    every monitor setting can be measured on the same days without re-simulating them)."""
+    if not args.cache:
+        return make()
+    import pickle
+
+    tag = f"{key}_r{args.rate:g}_c{args.control_hz:g}"
+    f = Path(args.cache) / f"{tag}.pkl"
+    if f.exists():
+        return pickle.loads(f.read_bytes())
+    bag = make()
+    bag.source = tag  # the key of its twin residuals' cache (:func:`_residuals`)
+    f.parent.mkdir(parents=True, exist_ok=True)
+    tmp = f.with_suffix(".tmp")
+    tmp.write_bytes(pickle.dumps(bag, protocol=pickle.HIGHEST_PROTOCOL))
+    tmp.replace(f)
+    return bag
+
+
+def _residuals(bag, spec, args):
+    """The twin's residuals on ``bag`` (cached beside the bag under ``--cache``)."""
+    if not (args.cache and bag.source):
+        return RM.twin_residuals(bag, spec, run_twin, at_measurements)
+    import pickle
+
+    f = Path(args.cache) / f"{bag.source}_twin_d{spec.dstep:g}_{spec.mode}.pkl"
+    if f.exists():
+        return pickle.loads(f.read_bytes())
+    R = RM.twin_residuals(bag, spec, run_twin, at_measurements)
+    tmp = f.with_suffix(".tmp")
+    tmp.write_bytes(pickle.dumps(R, protocol=pickle.HIGHEST_PROTOCOL))
+    tmp.replace(f)
+    return R
+
+
 def _simulate(unit: int, profile: str, seconds: float, seed: int, args, effects=()):
+    key = (f"u{unit}_{profile}_{seconds:g}s_{seed}"
+           + "".join(f"_{e.d.name}{e.magnitude:g}@{e.start_s:g}" for e in effects))
+    return _cached(args, key, lambda: _simulate_now(unit, profile, seconds, seed, args,
+                                                    effects))
+
+
+def _simulate_now(unit: int, profile: str, seconds: float, seed: int, args, effects=()):
     run = VariantPlant(Variant.draw(unit), profile, seconds, seed=seed, rate_hz=args.rate,
                        control_hz=args.control_hz, effects=list(effects)).run()
     return from_series(run.inputs, run.measurements, Engine(), mode="grid")
 
 
 def _span_day(unit: int, seconds: float, seed: int, args):
+    lo, hi = args.span_mw
+    return _cached(args, f"u{unit}_span{lo:g}-{hi:g}_{seconds:g}s_{seed}",
+                   lambda: _span_day_now(unit, seconds, seed, args))
+
+
+def _span_day_now(unit: int, seconds: float, seed: int, args):
     """A healthy reference day spanning the unit's operation: the ``mixed`` profile's day
     (ambient, grid) with the load program of the gap benchmark's spanning reference
     (:func:`gt_twin.gap.benchmark.span_load_program`: holds, ramps at 5-15 MW/min and
@@ -111,11 +162,13 @@ def _reference_days(unit: int, args) -> list:
     return [day(s) for s in seeds]
 
 
-def _levels(model, bag, spec, cfg):
-    R, ok = RM.twin_residuals(bag, spec, run_twin, at_measurements)
+def _levels(model, bag, spec, cfg, args):
+    R, ok = _residuals(bag, spec, args)
     rows = ok & (bag.ty >= bag.ty[0] + SETTLE_S)
     X, Y, tb = RM.block_features(bag, bag.ty[rows], R[rows], model.discrepancy)
-    out = RM.run_blocks(model, X, Y, tb, cfg, RM.block_t0(bag, bag.ty[rows]))
+    T0 = RM.block_t0(bag, bag.ty[rows])
+    out = RM.run_blocks(model, X, Y, tb, cfg, T0)
+    out["X"], out["T0"] = X, T0
     unit = {"ewma": out["ewma"].max(axis=1), "cusum": out["cusum"].max(axis=1),
             "mewma": out["mewma"]}
     return tb, unit, out
@@ -124,6 +177,58 @@ def _levels(model, bag, spec, cfg):
 def _raises(level: np.ndarray, at: int) -> int:
     x = level >= at
     return int(np.sum(x[1:] & ~x[:-1]) + (1 if x.size and x[0] else 0))
+
+
+def _raise_blocks(level: np.ndarray, at: int) -> np.ndarray:
+    """Indices of the blocks where ``level`` rises to ``at`` or above (as :func:`_raises`)."""
+    x = level >= at
+    return np.flatnonzero(x & ~np.concatenate([[False], x[:-1]]))
+
+
+def _col(model, X: np.ndarray, name: str) -> np.ndarray:
+    names = model.discrepancy.names
+    return X[:, names.index(name)] if name in names else np.full(X.shape[0], np.nan)
+
+
+def raise_log(model, X: np.ndarray, tb: np.ndarray, T0: np.ndarray, out: dict, lv: dict,
+              prof: str, seed: int, unit: int, start_hour: float) -> list[list]:
+    """Every raise of a unit alarm on a healthy day, one compact row each (``RAISE_COLS``):
+    the channels at that level at the raise (MEWMA: those with > 20 % of T^2), hours from
+    midnight, load (MW), the load changes over 5 / 30 / 180 s (MW), the load's range over
+    the previous 15 min (MW), T0 (K), the statistic / its WARN threshold per channel
+    (EWMA |E|/se over L, CUSUM over h; MEWMA T^2 over H) and z."""
+    det = out["detectors"]
+    L = _col(model, X, "L") * RM.LOAD_REF_W_MW
+    d = {k: _col(model, X, f"dL{k}s") * RM.LOAD_REF_W_MW for k in (5, 30, 180)}
+    w = int(round(900.0 / RM.BLOCK_S))
+    ch = model.channels
+    rows = []
+    for m in METHODS:
+        for lvl, at in (("W", 1), ("E", 2)):
+            for k in _raise_blocks(lv[m], at):
+                if m == "mewma":
+                    names = [c for c, x in zip(ch, out["mewma_share"][k], strict=True)
+                             if x > 0.2]
+                    stat = [round(float(out["t2"][k] / det.thr.mewma[0]), 2)]
+                else:
+                    names = [c for j, c in enumerate(ch) if out[m][k, j] >= at]
+                    thr = [t.ewma[0] if m == "ewma" else t.cusum[0] for t in det.thr_ch]
+                    stat = [round(float(out[f"{m}_score"][k, j] / thr[j]), 2)
+                            for j in range(len(ch)) if out[m][k, j] >= at]
+                lo = max(k - w, 0)
+                rows.append([unit, seed, prof, m, lvl, "+".join(names),
+                             round((start_hour + tb[k] / 3600.0) % 24.0, 2),
+                             round(float(L[k]), 1), *(round(float(d[x][k]), 2)
+                                                      for x in (5, 30, 180)),
+                             round(float(np.max(L[lo:k + 1]) - np.min(L[lo:k + 1])), 1),
+                             round(float(T0[k]), 2), stat,
+                             [round(float(x), 2) for x in out["z"][k]]])
+    return rows
+
+
+RAISE_COLS = ["unit", "seed", "profile", "method", "level", "channels", "hour", "load_MW",
+              "dL5_MW", "dL30_MW", "dL180_MW", "range15min_MW", "T0_K",
+              "stat_over_warn", "z"]
 
 
 def _log(args, unit: int, kind: str, row: dict) -> None:
@@ -139,13 +244,15 @@ def _log(args, unit: int, kind: str, row: dict) -> None:
 def run_unit(unit: int, args) -> dict:
     wall0 = time.perf_counter()
     eng = Engine()
-    cfg = RM.MonitorConfig(gate=not args.no_gate, offset_confidence=args.offset_confidence)
+    cfg = RM.MonitorConfig(gate=not args.no_gate, offset_confidence=args.offset_confidence,
+                           arl_warn_days=args.arl_warn_days,
+                           arl_error_days=args.arl_error_days)
     refs = _reference_days(unit, args)
     t0_ref = float(np.mean(refs[0].U[:, 0]))
     spec = TwinSpec(widened(eng), CorrectionFactors(), dstep=args.dstep, mode="grid")
     triples = []
     for b in refs:
-        R, ok = RM.twin_residuals(b, spec, run_twin, at_measurements)
+        R, ok = _residuals(b, spec, args)
         triples.append((b, R, ok & (b.ty >= b.ty[0] + SETTLE_S)))
     model = RM.learn_model(triples, refs[0].channels,
                            source=f"unit {unit}: {args.ref_days} {args.ref_design} days")
@@ -153,12 +260,14 @@ def run_unit(unit: int, args) -> dict:
     days = []
     for k in range(args.days_per_unit):
         prof = PROFILES[k % len(PROFILES)]
-        seed = _day_seed(unit, k, t0_ref, args.season_k, prof)
+        seed = _day_seed(unit, k, t0_ref, args.season_k, prof, args.day_seed_base)
         bag = _simulate(unit, prof, args.day_hours * 3600.0, seed, args)
-        tb, lv, out = _levels(model, bag, spec, cfg)
+        tb, lv, out = _levels(model, bag, spec, cfg, args)
         hours = (tb[-1] - tb[0] + RM.BLOCK_S) / 3600.0 if tb.size else 0.0
         held = out["held"]
-        days.append({"profile": prof, "seed": seed, "hours": hours,
+        sh = make_profile(prof, 3600.0, seed, 60.0).start_hour
+        raises = raise_log(model, out["X"], tb, out["T0"], out, lv, prof, seed, unit, sh)
+        days.append({"profile": prof, "seed": seed, "hours": hours, "raises": raises,
                      "held_fraction": float(held.mean()) if held.size else 0.0,
                      "T0_mean_K": float(np.mean(bag.U[:, 0])),
                      **{f"{m}_{lvl}": _raises(lv[m], i) for m in METHODS
@@ -175,7 +284,7 @@ def run_unit(unit: int, args) -> dict:
             eff = make_effect(name, d.magnitude_range[0], start, dur, seed=seed)
             prof = "daily"
             bag = _simulate(unit, prof, dur, seed, args, [eff])
-            tb, lv, out = _levels(model, bag, spec, cfg)
+            tb, lv, out = _levels(model, bag, spec, cfg, args)
             delay = {"held_fraction_after_start": float(out["held"][tb >= start].mean())}
             for m in METHODS:
                 hit = np.flatnonzero((lv[m] >= 1) & (tb >= start))
@@ -204,6 +313,24 @@ def _pct(x: list[float], q: float) -> float | None:
     return xs[lo] + (xs[hi] - xs[lo]) * (pos - lo)
 
 
+def raise_summary(raises: list[list], days: list[dict]) -> dict[str, str]:
+    """Per method and level: raises per channel x profile (a raise naming two channels
+    counts for each), as text rows 'channel: profile n, ...' (healthy days only)."""
+    profs = sorted({d["profile"] for d in days})
+    out = {}
+    for m in METHODS:
+        for lvl in ("W", "E"):
+            rows = [r for r in raises if r[3] == m and r[4] == lvl]
+            tab: dict[str, dict[str, int]] = {}
+            for r in rows:
+                for c in (r[5].split("+") if r[5] else ["?"]):
+                    tab.setdefault(c, dict.fromkeys(profs, 0))[r[2]] += 1
+            out[f"{m}_{lvl}"] = "; ".join(
+                f"{c}: " + " ".join(f"{p} {n}" for p, n in v.items() if n)
+                for c, v in sorted(tab.items())) or "none"
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--units", type=int, default=5)
@@ -221,6 +348,9 @@ def main() -> None:
     ap.add_argument("--offset-confidence", type=float,
                     default=RM.MonitorConfig.offset_confidence,
                     help="upper confidence level of the day-to-day offset sd (0: estimate)")
+    ap.add_argument("--arl-warn-days", type=float, default=RM.MonitorConfig.arl_warn_days)
+    ap.add_argument("--arl-error-days", type=float,
+                    default=RM.MonitorConfig.arl_error_days)
     ap.add_argument("--effect-units", type=int, default=3)
     ap.add_argument("--effect-hours", type=float, default=3.0)
     ap.add_argument("--effect-start-h", type=float, default=1.0)
@@ -228,6 +358,10 @@ def main() -> None:
     ap.add_argument("--rate", type=float, default=1.0)
     ap.add_argument("--control-hz", type=float, default=1.0)
     ap.add_argument("--dstep", type=float, default=0.1)
+    ap.add_argument("--day-seed-base", type=int, default=0,
+                    help="added to every healthy test day's seed (fresh days: e.g. 100000)")
+    ap.add_argument("--cache", default=None, metavar="DIR",
+                    help="keep / reuse the simulated plant days in DIR (pickles)")
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--out", default=None)
     ap.add_argument("--log-dir", default=None,
@@ -282,13 +416,16 @@ def main() -> None:
                                "detected": int(sum(math.isfinite(v) for v in x)),
                                "clean_cases": len(x),
                                "in_alarm_before_start": e.get(f"{m}_in_alarm_before", 0)}
-    cfg = RM.MonitorConfig()
+    raises = [r for d in days for r in d.get("raises", [])]
+    cfg = RM.MonitorConfig(arl_warn_days=args.arl_warn_days,
+                           arl_error_days=args.arl_error_days)
     out = {"healthy_days": n_days, "units": units, "false_alarms_per_day_per_unit": fa,
            "availability": availability,
            "target": {"arl_warn_days": cfg.arl_warn_days,
                       "arl_error_days": cfg.arl_error_days},
            "thresholds": RM.thresholds(cfg, 5).as_dict(),
-           "detection_delay": delays, "args": vars(args),
+           "detection_delay": delays, "raise_summary": raise_summary(raises, days),
+           "raise_cols": RAISE_COLS, "args": vars(args),
            "wall_s": time.perf_counter() - wall0, "per_unit": res}
     text = json.dumps(out, indent=1, default=lambda o: None if isinstance(o, float) and
                       not math.isfinite(o) else str(o))

@@ -620,8 +620,10 @@ def block_t0(bag: BagData, t: np.ndarray) -> np.ndarray:
 
 def run_blocks(model: ReferenceModel, X: np.ndarray, Y: np.ndarray, tb: np.ndarray,
                cfg: MonitorConfig, T0: np.ndarray | None = None) -> dict[str, np.ndarray]:
-    """Batch: levels of every method at each block (K, C) (mewma (K,)), z (K, C) and
-    ``held`` (K,) (the coverage gate; ambient not gated when ``T0`` is None)."""
+    """Batch: levels of every method at each block (K, C) (mewma (K,)), z (K, C),
+    ``held`` (K,) (the coverage gate; ambient not gated when ``T0`` is None), the scores
+    ``ewma_score`` / ``cusum_score`` (K, C), ``t2`` (K,) and ``mewma_share`` (K, C, the
+    channels' shares of T^2) after each block, and the ``detectors`` (their thresholds)."""
     u, e = model.standardise(X, Y)
     mid = 0.5 * sum(model.discrepancy.ranges["T0"])
     held, _ = model.gate(X, np.full(X.shape[0], mid) if T0 is None else T0, cfg)
@@ -629,13 +631,17 @@ def run_blocks(model: ReferenceModel, X: np.ndarray, Y: np.ndarray, tb: np.ndarr
     det = BlockDetectors(model.channels, model.corr, cfg, model.offset_sd, model.offset_dof)
     K, C = u.shape
     out = {"ewma": np.zeros((K, C), dtype=np.int8), "cusum": np.zeros((K, C), dtype=np.int8),
-           "mewma": np.zeros(K, dtype=np.int8), "z": z, "held": held}
+           "mewma": np.zeros(K, dtype=np.int8), "z": z, "held": held,
+           "ewma_score": np.zeros((K, C)), "cusum_score": np.zeros((K, C)),
+           "t2": np.zeros(K), "mewma_share": np.zeros((K, C)), "detectors": det}
     tp = -math.inf
     for k in range(K):
         if tb[k] - tp > 2.0 * BLOCK_S and k:
             det.reset()  # a pause: the statistics start again (as the runtime does)
         r = det.hold() if held[k] else det.update(z[k], e[k])
         out["ewma"][k], out["cusum"][k], out["mewma"][k] = r["ewma"], r["cusum"], r["mewma"]
+        out["ewma_score"][k], out["cusum_score"][k] = det.scores["ewma"], det.scores["cusum"]
+        out["t2"][k], out["mewma_share"][k] = det.t2, det.mewma_contributions()
         tp = tb[k]
     return out
 
