@@ -246,7 +246,8 @@ def run_unit(unit: int, args) -> dict:
     eng = Engine()
     cfg = RM.MonitorConfig(gate=not args.no_gate, offset_confidence=args.offset_confidence,
                            arl_warn_days=args.arl_warn_days,
-                           arl_error_days=args.arl_error_days)
+                           arl_error_days=args.arl_error_days,
+                           slow_wander=args.slow_wander)
     refs = _reference_days(unit, args)
     t0_ref = float(np.mean(refs[0].U[:, 0]))
     spec = TwinSpec(widened(eng), CorrectionFactors(), dstep=args.dstep, mode="grid")
@@ -254,7 +255,7 @@ def run_unit(unit: int, args) -> dict:
     for b in refs:
         R, ok = _residuals(b, spec, args)
         triples.append((b, R, ok & (b.ty >= b.ty[0] + SETTLE_S)))
-    model = RM.learn_model(triples, refs[0].channels,
+    model = RM.learn_model(triples, refs[0].channels, lags=args.soak_lags,
                            source=f"unit {unit}: {args.ref_days} {args.ref_design} days")
     _log(args, unit, "reference", {"reference": model.summary()})
     days = []
@@ -351,6 +352,12 @@ def main() -> None:
     ap.add_argument("--arl-warn-days", type=float, default=RM.MonitorConfig.arl_warn_days)
     ap.add_argument("--arl-error-days", type=float,
                     default=RM.MonitorConfig.arl_error_days)
+    ap.add_argument("--soak-lags", type=float, nargs="*", default=list(RM.SOAK_LAGS_S),
+                    help="time constants (s) of the discrepancy's soak features "
+                    "L - lag(L) (none: no soak feature)")
+    ap.add_argument("--slow-wander", action=argparse.BooleanOptionalAction,
+                    default=RM.MonitorConfig.slow_wander,
+                    help="the slow within-day wander of z enters the thresholds")
     ap.add_argument("--effect-units", type=int, default=3)
     ap.add_argument("--effect-hours", type=float, default=3.0)
     ap.add_argument("--effect-start-h", type=float, default=1.0)

@@ -386,3 +386,94 @@ def test_offset_sd_bound_covers_the_true_sd_at_its_confidence() -> None:
     x = np.array([0.2, 0.0])
     assert np.array_equal(RM.offset_sd_bound(x, 0, 0.8), x)
     assert np.array_equal(RM.offset_sd_bound(x, 3, 0.0), x)
+
+
+def test_load_lag_is_the_first_order_step_response_and_starts_soaked() -> None:
+    """DM.load_lag of a load step (1 Hz): 1 - exp(-t / tau) after the step (the closed
+    form of a first-order lag), the first value held before it (soaked)."""
+    from gt_twin.gap import discrepancy as DM
+
+    t = np.arange(0.0, 4000.0, 1.0)
+    L = np.where(t >= 1000.0, 1.0, 0.5)
+    y = DM.load_lag(t, L, 300.0)
+    assert np.all(y[t < 1000.0] == 0.5)
+    after = t >= 1000.0
+    want = 0.5 + 0.5 * (1.0 - np.exp(-(t[after] - 999.0) / 300.0))
+    np.testing.assert_allclose(y[after], want, atol=1e-12)
+
+
+SOAK_GAIN = 2e-2  # T7 residual per unit of L - lag(L): 3.3e-3 just after a 20 MW move
+
+
+def _soak_bag(seed: int, hours: float = 3.0) -> tuple[BagData, np.ndarray]:
+    """The synthetic series with load moves of +-20 MW every 20-40 min (held between) and a
+    T7 residual of SOAK_GAIN x (L - lag_900 s(L)) (heat soakage of the exhaust casing) on
+    top."""
+    bag, R = synth(seed, hours)
+    rng = np.random.default_rng([seed, 77])
+    t = bag.tu
+    ngen = np.full(t.size, 100e6)
+    k = 0.0
+    while k < t[-1]:
+        k += rng.uniform(1200.0, 2400.0)
+        ngen[t >= k] += rng.choice([-20e6, 20e6])
+    ngen = np.clip(ngen, 70e6, 130e6)
+    bag.U[:, 3] = ngen
+    R[:, 2] += _soak_term(bag)[:, 2]
+    return bag, R
+
+
+def _soak_term(bag: BagData) -> np.ndarray:
+    """The soak residual (N, 5) of :func:`_soak_bag`: on T7 only."""
+    L = bag.U[:, 3] / 120e6
+    a = math.exp(-1.0 / 900.0)
+    lag = np.empty(L.size)
+    lag[0] = L[0]
+    for i in range(1, L.size):
+        lag[i] = a * lag[i - 1] + (1.0 - a) * L[i]
+    out = np.zeros((L.size, 5))
+    out[:, 2] = SOAK_GAIN * (L - lag)
+    return out
+
+
+def test_soak_feature_learns_a_900_s_lag_the_load_changes_cannot() -> None:
+    """A T7 residual following L - lag_900(L): with the soak features (300, 900 s) the
+    discrepancy's held-out error on T7 falls to that of the same series without the soak
+    term (measured 1.003x; tolerance 1.15x) and is 4.5x lower than without the features
+    (required > 2.5x), and the streaming monitor (lag state kept from the first input) gives
+    the batch z."""
+    refs = [(b, R, b.ty >= 60.0) for b, R in (_soak_bag(s) for s in (21, 22, 23))]
+    plain = RM.learn_model(refs, CHANNELS, lags=())
+    soak = RM.learn_model(refs, CHANNELS, lags=(300.0, 900.0))
+    assert soak.discrepancy.names[-2:] == ["soak300s", "soak900s"]
+    e0 = plain.discrepancy.models["T7"].cv_rmse
+    e1 = soak.discrepancy.models["T7"].cv_rmse
+    floor = RM.learn_model([(b, _soak_bag(s)[1] - _soak_term(b), r) for s, (b, _, r)
+                            in zip((21, 22, 23), refs, strict=True)], CHANNELS,
+                           lags=()).discrepancy.models["T7"].cv_rmse  # without the soak
+    assert e1 < 1.15 * floor, (e1, floor)
+    assert e0 > 2.5 * e1, (e0, e1)
+    bag, R = _soak_bag(24, hours=1.0)
+    mon = _stream(soak, bag, R)
+    rows = bag.ty >= 60.0
+    X, Y, tb = RM.block_features(bag, bag.ty[rows], R[rows], soak.discrepancy)
+    out = RM.run_blocks(soak, X, Y, tb, RM.MonitorConfig())
+    assert mon.blocks == tb.size - 1
+    np.testing.assert_allclose(mon.z, out["z"][mon.blocks - 1], atol=1e-6)
+
+
+def test_slow_wander_estimates_the_variance_of_a_slow_component() -> None:
+    """Held-out z = white N(0, 1) + a component constant over each 10 min window (sd 0.3 on
+    channel 1, none on channel 0): the window-mean estimator gives sd 0.3 (within 0.06;
+    Monte-Carlo se ~0.02 with 200 windows) and ~0 on the white channel (< 0.07)."""
+    rng = np.random.default_rng(31)
+    n_win = int(RM.SLOW_WINDOW_S / RM.BLOCK_S)
+    K = 200 * n_win
+    tb = np.arange(K) * RM.BLOCK_S
+    z = rng.standard_normal((K, 2))
+    z[:, 1] += np.repeat(0.3 * rng.standard_normal(200), n_win)
+    acc, n = RM.slow_wander(z, tb)
+    assert n.size == 200
+    sd = np.sqrt(np.maximum(acc / n.size, 0.0))
+    assert sd[0] < 0.07, sd
+    assert abs(sd[1] - 0.3) < 0.06, sd

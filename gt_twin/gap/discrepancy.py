@@ -77,24 +77,54 @@ def _smooth(x: np.ndarray, w: int) -> np.ndarray:
     return (c[hi] - c[lo]) / (hi - lo)
 
 
-def operating_point(bag: BagData, t: np.ndarray) -> dict[str, np.ndarray]:
+def lag_key(tau: float) -> str:
+    """Name of the first-order lag of the load with time constant ``tau`` (s): the key of
+    the operating point's soak feature, and of a bag's ``extras`` entry holding the lag
+    itself (a streaming caller that keeps the lag's state passes it there)."""
+    return f"lagL{tau:g}"
+
+
+def load_lag(tu: np.ndarray, L: np.ndarray, tau: float) -> np.ndarray:
+    """First-order lag (time constant ``tau`` s) of the load series L at times tu, exact for
+    a zero-order hold between samples; before the first sample the first value is held
+    (the unit soaked at its starting load)."""
+    if L.size == 0:
+        return L.copy()
+    from scipy.signal import lfilter
+
+    dt = float(np.median(np.diff(tu))) if tu.size > 1 else 1.0
+    a = math.exp(-max(dt, 1e-6) / tau)
+    y, _ = lfilter([1.0 - a], [1.0, -a], L, zi=[a * float(L[0])])
+    return y
+
+
+def operating_point(bag: BagData, t: np.ndarray, lags: Sequence[float] = ()
+                    ) -> dict[str, np.ndarray]:
     """Load (fraction of 120 MW), IGV (normalised 0-1 over 57-86 deg), T0 (K) at times t (s),
     from the recorded inputs smoothed over ``INPUT_SMOOTH_S``; also their changes over
-    ``DELAYS_S`` (before the bag's start the first value is held)."""
+    ``DELAYS_S`` (before the bag's start the first value is held) and, per ``lags`` time
+    constant tau (s), the soak feature L - lag_tau(L) (the load's first-order lag,
+    :func:`load_lag`, of the recorded load; ``bag.extras[lag_key(tau)]`` when given)."""
     rate = bag.input_rate_hz if math.isfinite(bag.input_rate_hz) else 1.0
     w = max(int(round(INPUT_SMOOTH_S * rate)), 1)
     tu = bag.tu
-    L = _smooth(bag.input("Ngen"), w) / LOAD_REF_W
+    raw = bag.input("Ngen") / LOAD_REF_W
+    L = _smooth(raw, w)
     ig = (np.degrees(_smooth(bag.input("IGV"), w)) - IGV_LO_DEG) / IGV_SPAN_DEG
     t0 = _smooth(bag.input("T0"), w)
     out = {"L": np.interp(t, tu, L), "I": np.interp(t, tu, ig), "T0": np.interp(t, tu, t0)}
     for d in DELAYS_S:
         out[f"dL{d:g}"] = out["L"] - np.interp(t - d, tu, L)
         out[f"dI{d:g}"] = out["I"] - np.interp(t - d, tu, ig)
+    for tau in lags:
+        k = lag_key(tau)
+        lag = bag.extras[k] if k in bag.extras else load_lag(tu, raw, float(tau))
+        out[k] = out["L"] - np.interp(t, tu, lag)
     return out
 
 
-def design(op: dict[str, np.ndarray], use_t0: bool) -> tuple[np.ndarray, list[str]]:
+def design(op: dict[str, np.ndarray], use_t0: bool, lags: Sequence[float] = ()
+           ) -> tuple[np.ndarray, list[str]]:
     """Feature matrix (N, p) without intercept and the feature names."""
     L, ig = op["L"], op["I"]
     cols = [L, L * L, ig, ig * ig, L * ig]
@@ -105,6 +135,9 @@ def design(op: dict[str, np.ndarray], use_t0: bool) -> tuple[np.ndarray, list[st
     for d in DELAYS_S:
         cols += [op[f"dL{d:g}"], op[f"dI{d:g}"]]
         names += [f"dL{d:g}s", f"dI{d:g}s"]
+    for tau in lags:
+        cols.append(op[lag_key(tau)])
+        names.append(f"soak{tau:g}s")
     return np.column_stack(cols), names
 
 
@@ -224,6 +257,7 @@ class Discrepancy:
     n_blocks: int
     n_references: int
     notes: list[str] = field(default_factory=list)
+    lags: tuple[float, ...] = ()  # s, time constants of the soak features L - lag(L)
 
     def _z(self, X: np.ndarray, clamp: bool) -> np.ndarray:
         if clamp:
@@ -231,7 +265,7 @@ class Discrepancy:
         return (X - self.mu) / self.sd
 
     def features(self, bag: BagData, t: np.ndarray) -> np.ndarray:
-        X, _ = design(operating_point(bag, t), self.use_t0)
+        X, _ = design(operating_point(bag, t, self.lags), self.use_t0, self.lags)
         return X
 
     def predict(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -296,15 +330,19 @@ class Discrepancy:
 
 
 def learn(refs: Sequence[tuple[BagData, np.ndarray, np.ndarray]],
-          channels: Sequence[str]) -> Discrepancy:
-    """Fit the discrepancy on references: (bag, residuals R (N, C), rows used (bool N))."""
+          channels: Sequence[str], lags: Sequence[float] = ()) -> Discrepancy:
+    """Fit the discrepancy on references: (bag, residuals R (N, C), rows used (bool N));
+    ``lags``: time constants (s) of soak features L - lag_tau(L) added to the basis (heat
+    soakage of the hot section and exhaust casing, which a first-order lag of the load
+    represents and the 5 / 30 / 180 s load changes do not)."""
+    lags = tuple(float(x) for x in lags)
     Xs, Ys, Ts, G = [], [], [], []
     ops: dict[str, list[np.ndarray]] = {"L": [], "I": [], "T0": []}
     for g, (bag, R, rows) in enumerate(refs):
         use = rows & np.all(np.isfinite(R), axis=1)
         t = bag.ty[use]
-        op = operating_point(bag, t)
-        Xf, _ = design(op, True)
+        op = operating_point(bag, t, lags)
+        Xf, _ = design(op, True, lags)
         Xb, tb = block_means(t, np.column_stack([Xf, R[use], op["L"], op["I"], op["T0"]]))
         p = Xf.shape[1]
         Xs.append(Xb[:, :p])
@@ -324,7 +362,8 @@ def learn(refs: Sequence[tuple[BagData, np.ndarray, np.ndarray]],
               for k, v in ops.items()}
     use_t0 = ranges["T0"][1] - ranges["T0"][0] >= T0_SPAN_MIN_K
     _, names = design({k: np.zeros(1) for k in ["L", "I", "T0"]
-                       + [f"d{a}{d:g}" for d in DELAYS_S for a in "LI"]}, True)
+                       + [f"d{a}{d:g}" for d in DELAYS_S for a in "LI"]
+                       + [lag_key(x) for x in lags]}, True, lags)
     if not use_t0:
         k = names.index("T0")
         X = np.delete(X, k, axis=1)
@@ -339,4 +378,5 @@ def learn(refs: Sequence[tuple[BagData, np.ndarray, np.ndarray]],
     models = {c: fit_channel(Z, Y[:, j], folds) for j, c in enumerate(channels)}
     return Discrepancy(channels=tuple(channels), names=names, use_t0=use_t0, mu=mu, sd=sd,
                        lo=X.min(axis=0), hi=X.max(axis=0), models=models, ranges=ranges,
-                       n_blocks=int(X.shape[0]), n_references=len(refs), notes=notes)
+                       n_blocks=int(X.shape[0]), n_references=len(refs), notes=notes,
+                       lags=lags)

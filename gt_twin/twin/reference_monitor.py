@@ -72,6 +72,10 @@ SECONDS_PER_DAY = 86400.0
 ARL_CAP = 1e13  # blocks; the chains lose precision beyond (~1.5 million years of 5 s)
 PHI_MAX = 0.95
 CUSUM_K_OFFSETS = 4.0  # CUSUM reference value at least this many day-to-day offset sds
+# s, time constants of the discrepancy's soak features L - lag_tau(L) (heat soakage of the
+# hot section / exhaust casing, docs/monitoring.md "Heat soakage"); () = none
+SOAK_LAGS_S: tuple[float, ...] = ()
+SLOW_WINDOW_S = 600.0  # s, window of the slow within-day wander of z (>> the EWMA memory)
 # engineering units of an alarm's size: (unit, factor on residual x measured value SI)
 LOAD_REF_W_MW = DM.LOAD_REF_W / 1e6  # MW per unit of the load features
 # the gated features (discrepancy names) and how /diagnostics names them
@@ -274,6 +278,9 @@ class MonitorConfig:
     # the day-to-day offset sd enters the thresholds at this one-sided upper confidence
     # bound (chi-square, dof = the leave-one-out estimates); 0: the estimate itself
     offset_confidence: float = 0.8
+    # the slow within-day wander of z beyond the AR(1) (ReferenceModel.slow_sd) enters the
+    # thresholds as a further random offset (docs/monitoring.md "Slow wander")
+    slow_wander: bool = False
 
     def __post_init__(self) -> None:
         if self.method not in ("ewma", "cusum", "mewma"):
@@ -356,6 +363,10 @@ class ReferenceModel:
     z_sd: dict[str, float] = field(default_factory=dict)  # sd of z on the reference
     offset_sd: np.ndarray | None = None  # (C,) day-to-day offset of z (leave-one-out)
     offset_dof: int = 0  # number of leave-one-out offsets offset_sd was estimated from
+    # (C,) sd of the slow within-day wander of held-out z (SLOW_WINDOW_S means beyond the
+    # white 1 / n; leave-one-out) and the number of windows it was estimated from
+    slow_sd: np.ndarray | None = None
+    slow_windows: int = 0
 
     def standardise(self, X: np.ndarray, Y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Block features X (K, p) and residual block means Y (K, C) -> (u, e)."""
@@ -402,6 +413,9 @@ class ReferenceModel:
                 "z_sd_on_reference": self.z_sd,
                 "offset_sd": (dict(zip(self.channels, np.round(self.offset_sd, 3).tolist(),
                                        strict=True)) if self.offset_sd is not None else None),
+                "slow_sd": (dict(zip(self.channels, np.round(self.slow_sd, 3).tolist(),
+                                     strict=True)) if self.slow_sd is not None else None),
+                "slow_windows": self.slow_windows,
                 "discrepancy": self.discrepancy.summary()}
 
 
@@ -412,7 +426,9 @@ def block_features(bag: BagData, t: np.ndarray, R: np.ndarray, disc: DM.Discrepa
     Returns (X (K, p) with the discrepancy's features, Y (K, C), block times (K,)). With
     ``disc`` None all features (T0 included) are returned, as :func:`DM.learn` makes them.
     """
-    X, _ = DM.design(DM.operating_point(bag, t), True if disc is None else disc.use_t0)
+    lags = () if disc is None else disc.lags
+    X, _ = DM.design(DM.operating_point(bag, t, lags), True if disc is None else disc.use_t0,
+                     lags)
     Xb, tb = DM.block_means(t, np.column_stack([X, R]))
     p = X.shape[1]
     return Xb[:, :p], Xb[:, p:], tb
@@ -436,12 +452,40 @@ def _ar1_z(u: np.ndarray, tb: np.ndarray, phi: np.ndarray,
     return z
 
 
+def slow_wander(z: np.ndarray, tb: np.ndarray, window_s: float = SLOW_WINDOW_S
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """Window means of held-out z (K, C) about its own mean: (sum over windows of
+    m_w^2 - 1 / n_w per channel (C,), the windows' block counts). Under the AR(1)
+    null z is white with unit variance, so E[m_w^2] = 1 / n_w + sigma_slow^2 for a component
+    slower than the window; only windows with >= 90 % of their blocks count."""
+    C = z.shape[1]
+    if z.shape[0] == 0:
+        return np.zeros(C), np.zeros(0)
+    zc = z - z.mean(axis=0)
+    w = np.floor((tb - tb[0]) / window_s).astype(np.int64)
+    full = 0.9 * window_s / BLOCK_S
+    acc = np.zeros(C)
+    ns = []
+    for k in np.unique(w):
+        sel = w == k
+        n = int(sel.sum())
+        if n < full:
+            continue
+        m = zc[sel].mean(axis=0)
+        acc += m * m - 1.0 / n
+        ns.append(n)
+    return acc, np.array(ns, dtype=float)
+
+
 def learn_model(refs: Sequence[tuple[BagData, np.ndarray, np.ndarray]],
-                channels: Sequence[str], source: str = "") -> ReferenceModel:
-    """Learn the reference from healthy (bag, residuals R (N, C), rows used) triples.
+                channels: Sequence[str], source: str = "",
+                lags: Sequence[float] | None = None) -> ReferenceModel:
+    """Learn the reference from healthy (bag, residuals R (N, C), rows used) triples;
+    ``lags``: the discrepancy's soak time constants (s; None: ``SOAK_LAGS_S``).
 
     Raises ValueError (one line) when the reference is too short."""
-    disc = DM.learn(refs, channels)
+    lags = SOAK_LAGS_S if lags is None else tuple(float(x) for x in lags)
+    disc = DM.learn(refs, channels, lags)
 
     def u_of(d: DM.Discrepancy, ref: tuple[BagData, np.ndarray, np.ndarray]
              ) -> tuple[np.ndarray, np.ndarray]:
@@ -476,6 +520,8 @@ def learn_model(refs: Sequence[tuple[BagData, np.ndarray, np.ndarray]],
     # day-to-day offset: each reference predicted by a model of the others (mean z);
     # a single reference: each half by the other
     offs = []
+    slow_acc = np.zeros(len(channels))
+    slow_n = 0
     parts = list(refs)
     if len(parts) == 1:  # one reference: its two halves stand for two periods
         bag, R, rows = parts[0]
@@ -485,15 +531,21 @@ def learn_model(refs: Sequence[tuple[BagData, np.ndarray, np.ndarray]],
     if len(parts) >= 2:
         for g in range(len(parts)):
             try:
-                d = DM.learn([r for i, r in enumerate(parts) if i != g], channels)
+                d = DM.learn([r for i, r in enumerate(parts) if i != g], channels, lags)
             except ValueError:
                 continue
             u, tb = u_of(d, parts[g])
-            offs.append(np.mean(_ar1_z(u, tb, phi), axis=0))
+            zh = _ar1_z(u, tb, phi)
+            offs.append(np.mean(zh, axis=0))
+            a, n = slow_wander(zh, tb)
+            slow_acc += a
+            slow_n += n.size
     offset_sd = np.sqrt(np.mean(np.square(offs), axis=0)) if offs else np.zeros(len(channels))
+    slow_sd = np.sqrt(np.maximum(slow_acc / max(slow_n, 1), 0.0))
     return ReferenceModel(channels=tuple(channels), discrepancy=disc, phi=phi, noise_var=nv,
                           corr=C, blocks=int(Z.shape[0]), source=source, z_sd=z_sd,
-                          offset_sd=offset_sd, offset_dof=len(offs))
+                          offset_sd=offset_sd, offset_dof=len(offs), slow_sd=slow_sd,
+                          slow_windows=slow_n)
 
 
 # ------------------------------------------------------------------ detectors on z
@@ -539,12 +591,15 @@ class BlockDetectors:
     """EWMA, CUSUM per channel and MEWMA across channels on whitened blocks z (C,)."""
 
     def __init__(self, channels: Sequence[str], corr: np.ndarray, cfg: MonitorConfig,
-                 offset_sd: np.ndarray | None = None, offset_dof: int = 0) -> None:
+                 offset_sd: np.ndarray | None = None, offset_dof: int = 0,
+                 slow_sd: np.ndarray | None = None) -> None:
         self.channels = tuple(channels)
         self.cfg = cfg
         C = len(self.channels)
         sd = np.zeros(C) if offset_sd is None else np.asarray(offset_sd, dtype=float)
         sd = offset_sd_bound(sd, offset_dof, cfg.offset_confidence)
+        if cfg.slow_wander and slow_sd is not None:  # a slow offset on top of the day's
+            sd = np.sqrt(sd ** 2 + np.asarray(slow_sd, dtype=float) ** 2)
         self.offset_sd_used = sd
         self.thr_ch = [thresholds(cfg, C, float(x)) for x in sd]  # per channel
         w, Q = np.linalg.eigh(0.5 * (corr + corr.T))
@@ -628,7 +683,8 @@ def run_blocks(model: ReferenceModel, X: np.ndarray, Y: np.ndarray, tb: np.ndarr
     mid = 0.5 * sum(model.discrepancy.ranges["T0"])
     held, _ = model.gate(X, np.full(X.shape[0], mid) if T0 is None else T0, cfg)
     z = _ar1_z(u, tb, model.phi, np.concatenate([[False], held[:-1]]))
-    det = BlockDetectors(model.channels, model.corr, cfg, model.offset_sd, model.offset_dof)
+    det = BlockDetectors(model.channels, model.corr, cfg, model.offset_sd, model.offset_dof,
+                               model.slow_sd)
     K, C = u.shape
     out = {"ewma": np.zeros((K, C), dtype=np.int8), "cusum": np.zeros((K, C), dtype=np.int8),
            "mewma": np.zeros(K, dtype=np.int8), "z": z, "held": held,
@@ -759,7 +815,11 @@ class ReferenceMonitor:
         self.alarms = AlarmBook(self.cfg.history_events)
         self.unit_level = OK
         keep = max(self.cfg.learn_s, self.cfg.relearn_s) + HISTORY_S
-        self._inputs: deque[tuple[float, float, float, float]] = deque()
+        # the soak features' load lags, kept as state from the first input (s)
+        self._taus = tuple(sorted(set(SOAK_LAGS_S) | set(
+            model.discrepancy.lags if model is not None else ())))
+        self._lag = np.zeros(len(self._taus))
+        self._inputs: deque[tuple[float, ...]] = deque()  # t, T0, Ngen, IGV, lags
         self._rows: deque[tuple[float, np.ndarray, np.ndarray]] = deque()  # t, r, measured
         self._keep_s = keep
         self._block: list[tuple[float, np.ndarray, np.ndarray]] = []
@@ -785,7 +845,7 @@ class ReferenceMonitor:
     def _use(self, model: ReferenceModel) -> None:
         self.model = model
         self.det = BlockDetectors(self.channels, model.corr, self.cfg, model.offset_sd,
-                                  model.offset_dof)
+                                  model.offset_dof, model.slow_sd)
         self._u_prev = None
         for v in self.views.values():
             v.mean = 0.0
@@ -815,7 +875,14 @@ class ReferenceMonitor:
                 self._inputs.clear()
             else:
                 return
-        self._inputs.append((t, T0, ngen, igv))
+        x = ngen / DM.LOAD_REF_W
+        if not self._inputs:
+            self._lag[:] = x  # soaked at the first load (as DM.load_lag)
+        else:
+            dt = t - self._inputs[-1][0]
+            a = np.exp(-dt / np.asarray(self._taus)) if self._taus else self._lag
+            self._lag = a * self._lag + (1.0 - a) * x
+        self._inputs.append((t, T0, ngen, igv, *self._lag.tolist()))
         while self._inputs and self._inputs[0][0] < t - self._keep_s:
             self._inputs.popleft()
         self._flush()
@@ -881,8 +948,9 @@ class ReferenceMonitor:
             A = np.array(self._inputs)
         U = np.zeros((A.shape[0], 5))
         U[:, 0], U[:, 3], U[:, 4] = A[:, 1], A[:, 2], A[:, 3]  # island order T0 P0 Wf Ngen IGV
+        extras = {DM.lag_key(tau): A[:, 4 + i] for i, tau in enumerate(self._taus)}
         return BagData(tu=A[:, 0], U=U, ty=A[:, 0], Y=np.zeros((A.shape[0], 5)),
-                       mode="island")
+                       mode="island", extras=extras)
 
     def _process(self, blk: list[tuple[float, np.ndarray, np.ndarray]]) -> None:
         t = np.array([b[0] for b in blk])
@@ -900,8 +968,8 @@ class ReferenceMonitor:
         assert self.det is not None
         bag = self._input_bag(float(t[0]) - HISTORY_S)
         disc = self.model.discrepancy
-        op = DM.operating_point(bag, t)
-        X, _ = DM.design(op, disc.use_t0)
+        op = DM.operating_point(bag, t, disc.lags)
+        X, _ = DM.design(op, disc.use_t0, disc.lags)
         with np.errstate(invalid="ignore"):
             x = np.nanmean(X, axis=0)[None, :]
             y = np.nanmean(R, axis=0)[None, :]
