@@ -7,11 +7,14 @@
 Plants that are not the twin: ``gt_twin.variant`` units (``Variant.draw(unit)``), simulated
 at 1 Hz (control and recording; ``--control-hz 10`` for the 10 Hz loop, ~6x slower).
 Per unit: ``--ref-days`` healthy reference days of ``--ref-hours`` each, other seeds than
-every test day and no effect: with ``--ref-design span`` (default) the ``mixed`` profile's
+every test day and no effect: with ``--ref-design span`` the ``mixed`` profile's
 day (ambient over the day, grid) with the load program of the gap benchmark's spanning
 reference (``gt_twin.gap.benchmark.span_load_program`` over ``--span-mw``: holds, ramps,
 1 MW/s steps at both ends of the range), as a plant engineer picks healthy days that contain
-the unit's kinds of operation; ``--ref-design daily`` the earlier design (profile ``daily``)
+the unit's kinds of operation; ``--ref-design span-soak`` (default) the same with every 3rd
+hold stretched to 20-45 min (:func:`soaked_holds`: soaked steady running across the range,
+which the ``span`` program's 60-150 s holds never reach); ``--ref-design daily`` the
+earlier design (profile ``daily``)
 -> the twin (default factors, grid mode, ICV, dstep ``--dstep``) replayed on them by
 ``gt_twin.gap.twin.run_twin`` -> the reference (``reference_monitor.learn_model``; with two
 or more reference days the discrepancy's variance is calibrated leave-one-day-out and the
@@ -26,6 +29,10 @@ The coverage gate (``reference_monitor.ReferenceModel.gate``; ``--no-gate`` to s
 off) holds the detectors on blocks outside the reference's load, load-change and ambient
 range: ``availability`` is the monitored fraction of the healthy time (held time is neither
 an alarm nor a detection).
+
+Every false raise on a healthy day is logged (``days[].raises``, columns ``raise_cols``) and
+summarised per channel x profile (``raise_summary``). ``--cache DIR`` keeps the simulated
+days and the twin's residuals: other monitor settings on the same days cost minutes.
 
 Prints one JSON object: healthy days, false alarms per day per unit (WARN and ERROR raises;
 for the per-channel methods a unit alarm is the first channel to raise while none is in
@@ -125,8 +132,33 @@ def _simulate_now(unit: int, profile: str, seconds: float, seed: int, args, effe
 
 def _span_day(unit: int, seconds: float, seed: int, args):
     lo, hi = args.span_mw
-    return _cached(args, f"u{unit}_span{lo:g}-{hi:g}_{seconds:g}s_{seed}",
+    tag = "spansoak" if args.ref_design == "span-soak" else "span"
+    return _cached(args, f"u{unit}_{tag}{lo:g}-{hi:g}_{seconds:g}s_{seed}",
                    lambda: _span_day_now(unit, seconds, seed, args))
+
+
+SOAK_HOLD_S = (1200.0, 2700.0)  # s, the soaked holds of --ref-design span-soak
+SOAK_HOLD_EVERY = 3  # one hold in this many of the span program's is a soaked one
+
+
+def soaked_holds(t: np.ndarray, w: np.ndarray, duration_s: float, rng: np.random.Generator
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """The load program (t s, w W) with every ``SOAK_HOLD_EVERY``-th hold stretched to
+    ``SOAK_HOLD_S`` (uniform): the hot section and exhaust casing soak out at that load
+    (their time constants are up to 900 s, gt_twin/variant/params.py), so the reference
+    holds soaked states across the range as a unit's steady running does; cut at
+    ``duration_s``."""
+    dt = np.diff(t)
+    holds = np.flatnonzero((dt > 0) & (np.diff(w) == 0.0))
+    dt = dt.copy()
+    for i in holds[SOAK_HOLD_EVERY - 1::SOAK_HOLD_EVERY]:
+        dt[i] = rng.uniform(*SOAK_HOLD_S)
+    tt = np.concatenate([[t[0]], t[0] + np.cumsum(dt)])
+    keep = tt <= duration_s
+    tt, ww = tt[keep], w[keep]
+    if tt[-1] < duration_s:
+        tt, ww = np.append(tt, duration_s), np.append(ww, ww[-1])
+    return tt, ww
 
 
 def _span_day_now(unit: int, seconds: float, seed: int, args):
@@ -143,6 +175,8 @@ def _span_day_now(unit: int, seconds: float, seed: int, args):
     tq = np.maximum(q.t, 0.0)
     rng = np.random.default_rng([seed, 913])
     lt, lw = span_load_program(lo, hi, float(q.ngen_set[0]), seconds, rng)
+    if args.ref_design == "span-soak":
+        lt, lw = soaked_holds(lt, lw, seconds, np.random.default_rng([seed, 914]))
     plant.profile = replace(q, ngen_set=np.interp(tq, lt, lw))
     run = plant.run()
     return from_series(run.inputs, run.measurements, Engine(), mode="grid")
@@ -268,7 +302,10 @@ def run_unit(unit: int, args) -> dict:
         held = out["held"]
         sh = make_profile(prof, 3600.0, seed, 60.0).start_hour
         raises = raise_log(model, out["X"], tb, out["T0"], out, lv, prof, seed, unit, sh)
+        zm = out["z"][~held] if held.size else out["z"]
         days.append({"profile": prof, "seed": seed, "hours": hours, "raises": raises,
+                     "z_mean": np.round(zm.mean(axis=0), 3).tolist() if zm.size else None,
+                     "z_sd": np.round(zm.std(axis=0), 3).tolist() if zm.size else None,
                      "held_fraction": float(held.mean()) if held.size else 0.0,
                      "T0_mean_K": float(np.mean(bag.U[:, 0])),
                      **{f"{m}_{lvl}": _raises(lv[m], i) for m in METHODS
@@ -340,9 +377,11 @@ def main() -> None:
     ap.add_argument("--day-hours", type=float, default=24.0)
     ap.add_argument("--ref-hours", type=float, default=24.0)
     ap.add_argument("--ref-days", type=int, default=2)
-    ap.add_argument("--ref-design", choices=("span", "daily"), default="span",
+    ap.add_argument("--ref-design", choices=("span", "span-soak", "daily"),
+                    default="span-soak",
                     help="reference days: span (the load program of the gap benchmark's "
-                    "spanning reference over --span-mw, the mixed profile's ambient) or "
+                    "spanning reference over --span-mw, the mixed profile's ambient), "
+                    "span-soak (the same with every 3rd hold 20-45 min: soaked states) or "
                     "daily (the profile; the earlier design)")
     ap.add_argument("--span-mw", type=float, nargs=2, default=(50.0, 135.0))
     ap.add_argument("--no-gate", action="store_true", help="detectors never hold")

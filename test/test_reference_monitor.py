@@ -477,3 +477,24 @@ def test_slow_wander_estimates_the_variance_of_a_slow_component() -> None:
     sd = np.sqrt(np.maximum(acc / n.size, 0.0))
     assert sd[0] < 0.07, sd
     assert abs(sd[1] - 0.3) < 0.06, sd
+
+
+def test_slow_wander_enters_the_thresholds_as_a_further_offset() -> None:
+    """With ``slow_wander`` the channel thresholds are those of the combined offset sd
+    sqrt(bound(offset)^2 + slow^2) (the rule of docs/monitoring.md item 4), wider than
+    without; off, the slow sd is ignored (MEWMA offsets off: its chain is slow to solve)."""
+    off = np.array([0.3, 0.0])
+    slow = np.array([0.1, 0.2])
+    ch = ["a", "b"]
+    kw = {"mewma_offsets": False}
+    on = RM.BlockDetectors(ch, np.eye(2), RM.MonitorConfig(slow_wander=True, **kw), off, 4,
+                           slow)
+    no = RM.BlockDetectors(ch, np.eye(2), RM.MonitorConfig(slow_wander=False, **kw), off, 4,
+                           slow)
+    bound = off * math.sqrt(4 / 1.6488)  # chi2_0.2(4) = 1.6488 (tables)
+    np.testing.assert_allclose(no.offset_sd_used, bound, rtol=1e-3)
+    np.testing.assert_allclose(on.offset_sd_used, np.hypot(bound, slow), rtol=1e-3)
+    for j in range(2):
+        want = RM.thresholds(RM.MonitorConfig(), 2, float(np.hypot(bound[j], slow[j])))
+        assert on.thr_ch[j].ewma == want.ewma
+        assert on.thr_ch[j].ewma[0] > no.thr_ch[j].ewma[0]

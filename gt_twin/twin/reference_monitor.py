@@ -280,7 +280,7 @@ class MonitorConfig:
     offset_confidence: float = 0.8
     # the slow within-day wander of z beyond the AR(1) (ReferenceModel.slow_sd) enters the
     # thresholds as a further random offset (docs/monitoring.md "Slow wander")
-    slow_wander: bool = False
+    slow_wander: bool = True
 
     def __post_init__(self) -> None:
         if self.method not in ("ewma", "cusum", "mewma"):
