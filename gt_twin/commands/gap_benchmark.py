@@ -107,20 +107,21 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     sc["wall_s"] = time.perf_counter() - t0
     t = sc["targets"]
     fa = sc["false_alarm_rate"]
+    top = t.get("top1_accuracy") or t["top1_accuracy_detectable"]  # plant's own targets
     lines = [f"gap-benchmark {folder}: {sc['cases']} cases, {sc['classes']} classes "
-             f"(twin {sc['mode']} mode, plant {sc['plant_mode']})",
+             f"(twin {sc['mode']} mode, plant {sc['plant_mode']}, {sc['plant']})",
              f"  top-1 accuracy {sc['top1_accuracy']:.1%} "
-             f"(95 % CI {_ci(sc['top1_accuracy_ci95'])}; "
-             f"target >= 90 %: {_mark(t['top1_accuracy'])}); on "
+             f"(95 % CI {_ci(sc['top1_accuracy_ci95'])}); on "
              f"detectable cases {_pct(sc['top1_accuracy_detectable'])} "
              f"({sc['detectable_cases']} cases, "
-             f"95 % CI {_ci(sc['top1_accuracy_detectable_ci95'])})",
+             f"95 % CI {_ci(sc['top1_accuracy_detectable_ci95'])}); target "
+             f"{'(all cases) ' if 'top1_accuracy' in t else ''}{top['text']}: {_mark(top)}",
              (f"  false alarms {fa:.1%} of {sc['none_cases']} effect-free cases (95 % upper "
-              f"bound {sc['false_alarm_upper95']:.1%}; <= 5 %: "
+              f"bound {sc['false_alarm_upper95']:.1%}; {t['false_alarm_rate']['text']}: "
               f"{_mark(t['false_alarm_rate'])})" if fa is not None else
               "  false alarms: not measured (no effect-free case among these)"),
-             f"  median held-out shrinkage {_pct(sc['median_shrinkage'])} (>= 80 %: "
-             f"{_mark(t['median_shrinkage'])})",
+             f"  median held-out shrinkage {_pct(sc['median_shrinkage'])} "
+             f"({t['median_shrinkage']['text']}: {_mark(t['median_shrinkage'])})",
              B.markdown_table(sc)]
     sc["summary"] = "\n".join(lines)
     return sc

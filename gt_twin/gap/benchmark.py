@@ -49,6 +49,12 @@ from gt_twin.plant.profiles import PROFILES
 
 CLASSES: tuple[str, ...] = (*E.EFFECTS, "none", *E.OUT_OF_LIBRARY)
 TARGETS = {"top1_accuracy": 0.90, "false_alarm_rate": 0.05, "median_shrinkage": 0.80}
+# issue 10's targets for --plant variant: top-1 on oracle-detectable cases, false alarms on
+# at least VARIANT_NONE_CASES effect-free variants, median held-out shrinkage, every fitted
+# magnitude within MAGNITUDE_TOL of the truth
+VARIANT_TARGETS = {"top1_accuracy_detectable": 0.90, "false_alarm_rate": 0.02,
+                   "median_shrinkage": 0.80, "magnitude_within": 0.20}
+VARIANT_NONE_CASES = 150
 
 
 @dataclass(frozen=True)
@@ -727,22 +733,58 @@ def score(folder: str | Path | Sequence[str | Path]) -> dict[str, Any]:
         "median_case_wall_s": float(np.nanmedian(walls)) if walls else None,
         "total_case_wall_s": float(np.nansum(walls)),
     }
-    out["targets"] = {
-        "top1_accuracy": {"target": TARGETS["top1_accuracy"], "value": out["top1_accuracy"],
-                          "pass": out["top1_accuracy"] >= TARGETS["top1_accuracy"]},
-        "false_alarm_rate": {"target": TARGETS["false_alarm_rate"],
-                             "value": out["false_alarm_rate"],
-                             "pass": out["false_alarm_rate"] is not None and
-                             out["false_alarm_rate"] <= TARGETS["false_alarm_rate"]},
-        "median_shrinkage": {"target": TARGETS["median_shrinkage"],
-                             "value": out["median_shrinkage"],
-                             "pass": out["median_shrinkage"] is not None and
-                             out["median_shrinkage"] >= TARGETS["median_shrinkage"]},
-        "classes": {"target": "≥ 10 effect classes + none", "value": len(per_class),
-                    "pass": len([c for c in per_class if c in E.EFFECTS]) >= 10 and
-                    "none" in per_class},
-    }
+    out["targets"] = targets(out, per_class)
     return out
+
+
+def targets(sc: dict[str, Any], per_class: dict[str, list[bool]]) -> dict[str, dict]:
+    """The targets of the plant ``sc`` scored (``sc["plant"]``): issue 6's for the twin
+    plant (:data:`TARGETS`), issue 10's for the variant (:data:`VARIANT_TARGETS`). Each:
+    target, value, pass and ``text`` (the target in words)."""
+    def at_least(v: float | None, t: float) -> bool:
+        return v is not None and v >= t
+
+    fa = sc["false_alarm_rate"]
+    shr = {"target": TARGETS["median_shrinkage"], "value": sc["median_shrinkage"],
+           "pass": at_least(sc["median_shrinkage"], TARGETS["median_shrinkage"]),
+           "text": f">= {TARGETS['median_shrinkage']:.0%}"}
+    if sc.get("plant") != "variant":
+        return {
+            "top1_accuracy": {"target": TARGETS["top1_accuracy"], "value": sc["top1_accuracy"],
+                              "pass": sc["top1_accuracy"] >= TARGETS["top1_accuracy"],
+                              "text": f">= {TARGETS['top1_accuracy']:.0%}"},
+            "false_alarm_rate": {"target": TARGETS["false_alarm_rate"], "value": fa,
+                                 "pass": fa is not None and fa <= TARGETS["false_alarm_rate"],
+                                 "text": f"<= {TARGETS['false_alarm_rate']:.0%}"},
+            "median_shrinkage": shr,
+            "classes": {"target": "≥ 10 effect classes + none", "value": len(per_class),
+                        "pass": len([c for c in per_class if c in E.EFFECTS]) >= 10 and
+                        "none" in per_class, "text": "≥ 10 effect classes + none"},
+        }
+    VT = VARIANT_TARGETS
+    tol = VT["magnitude_within"]
+    errs = [abs(m["rel_error"]) for m in sc["magnitude"] if m.get("rel_error") is not None]
+    within = float(np.mean([e <= tol for e in errs])) if errs else None
+    n_none = sc["none_cases"]
+    return {
+        "top1_accuracy_detectable": {
+            "target": VT["top1_accuracy_detectable"], "value": sc["top1_accuracy_detectable"],
+            "pass": at_least(sc["top1_accuracy_detectable"], VT["top1_accuracy_detectable"]),
+            "text": f">= {VT['top1_accuracy_detectable']:.0%} on oracle-detectable cases"},
+        "false_alarm_rate": {
+            "target": VT["false_alarm_rate"], "value": fa, "cases": n_none,
+            "pass": fa is not None and fa <= VT["false_alarm_rate"]
+            and n_none >= VARIANT_NONE_CASES,
+            "text": f"<= {VT['false_alarm_rate']:.0%} on >= {VARIANT_NONE_CASES} effect-free "
+                    f"cases ({n_none} here)"},
+        "median_shrinkage": {**shr, "target": VT["median_shrinkage"],
+                             "pass": at_least(sc["median_shrinkage"], VT["median_shrinkage"]),
+                             "text": f">= {VT['median_shrinkage']:.0%}"},
+        "magnitude_within": {
+            "target": tol, "value": within, "pass": within is not None and within >= 1.0,
+            "text": f"every fitted magnitude within {tol:.0%} of the truth (value: the share "
+                    f"of {len(errs)} right names)"},
+    }
 
 
 def markdown_table(sc: dict) -> str:
@@ -761,8 +803,5 @@ def markdown_table(sc: dict) -> str:
         v = t["value"]
         vs = f"{v:.1%}" if isinstance(v, float) else ("not measured" if v is None else str(v))
         ok = "n/a" if v is None else ("yes" if t["pass"] else "NO")
-        tg = t["target"]
-        if isinstance(tg, float):
-            tg = f"{'<=' if k == 'false_alarm_rate' else '>='} {tg:.0%}"
-        L.append(f"| {k} ({tg}) | {vs} | {ok} |")
+        L.append(f"| {k} ({t['text']}) | {vs} | {ok} |")
     return "\n".join(L)
