@@ -246,3 +246,58 @@ def test_fitted_level_of_both_time_shapes() -> None:
     assert fitted_level("sensor_bias", {"bias": 0.01, "drift": -0.02}, 1800.0) == \
         pytest.approx(0.0)
     assert fitted_level("heat_soakage", {"tau": 30.0, "frac": 0.3}, 600.0) is None
+
+
+# ---------------------------------------------------------------------- level uncertainty
+def _white_model(n: int, sd: float, reps: int, seed: int):
+    from gt_twin.gap.noise import _from_realisations
+
+    rng = np.random.default_rng(seed)
+    chans = ("T3", "P3", "T7", "P7", "Ngen")
+    nulls = [rng.standard_normal((n, 5)) * sd for _ in range(reps)]
+    use = np.ones(n, dtype=bool)
+    w = dict.fromkeys(chans, sd)
+    return _from_realisations(nulls, chans, w, dict(w), {}, 0.1, use, []), use
+
+
+def test_added_level_bounds_what_a_constant_offset_gains() -> None:
+    """White noise sd 1e-3 over 3000 rows: a constant offset of 1e-3 (one noise level) is
+    chi2 ~ 3000 against the noise alone; with a level uncertainty of sd 1e-3 it is ~1
+    (a^2 / sd^2), split between the two blocks by their lengths; other bins unchanged."""
+    from gt_twin.gap.noise import add_level
+
+    n = 3000
+    noise, use = _white_model(n, 1e-3, 40, 5)
+    off = np.full((n, 5), 1e-3)
+    before = float(np.sum(noise.whiten(off, use) ** 2)) / 5
+    S1 = {c: noise.channels[c].S[1:].copy() for c in noise.names}
+    tot = dict(noise.total)
+    add_level(noise, dict.fromkeys(noise.names, 1e-3), use)
+    after = float(np.sum(noise.whiten(off, use) ** 2)) / 5
+    head = np.arange(n) < 1800
+    part = float(np.sum(noise.whiten(off, head) ** 2)) / 5
+    assert 2500 < before < 3500, before
+    assert 0.8 < after < 1.2, after  # exactly a^2 / (sd^2 + sigma^2 / n) = 0.9997
+    assert 0.5 < part < 0.7, part   # 1800 / 3000 of it
+    for c in noise.names:
+        assert np.array_equal(noise.channels[c].S[1:], S1[c]) and noise.total[c] == tot[c]
+
+
+def test_level_sd_is_block_scatter_less_the_noise_block_means() -> None:
+    """The added level is sqrt(s^2 - the noise realisations' 5 s block-mean variance):
+    white noise sd 1e-3 at 10 Hz has block means of sd 1e-3 / sqrt(50)."""
+    from types import SimpleNamespace
+
+    from gt_twin.gap.diagnosis import level_sd
+
+    n = 3000
+    noise, use = _white_model(n, 1e-3, 40, 6)
+    s = {"T3": 5e-4, "P3": 1e-4, "T7": 2e-3, "P7": 0.0, "Ngen": 1e-3}
+    models = {c: SimpleNamespace(c2=2.0, fit=SimpleNamespace(s2=v * v)) for c, v in s.items()}
+    out = level_sd(SimpleNamespace(models=models), noise, use)["channels"]
+    nb2 = 1e-6 / 50
+    for c, v in s.items():
+        want = math.sqrt(max(v * v - nb2, 0.0))
+        assert out[c]["added_sd"] == pytest.approx(want, rel=0.05, abs=2e-6), c
+        assert out[c]["noise_block_rms"] == pytest.approx(math.sqrt(nb2), rel=0.1)
+    assert out["P7"]["added_sd"] == 0.0  # never negative

@@ -41,7 +41,14 @@ from gt_twin.gap.candidates import (
     library_candidates,
 )
 from gt_twin.gap.data import MEASURED, BagData, load_bag
-from gt_twin.gap.noise import PENALTY, augment, learn, replicate, residual_spectrum
+from gt_twin.gap.noise import (
+    PENALTY,
+    add_level,
+    augment,
+    learn,
+    replicate,
+    residual_spectrum,
+)
 from gt_twin.gap.scoring import (
     DBIC_MIN,
     Score,
@@ -52,6 +59,7 @@ from gt_twin.gap.scoring import (
     verdict,
     within_noise,
 )
+from gt_twin.gap.stats import rolling_mean
 from gt_twin.gap.twin import TwinSpec, at_measurements, run_twin, widened
 from gt_twin.model.correction import CorrectionFactors
 from gt_twin.model.engine import Engine
@@ -82,6 +90,9 @@ class Options:
     shapes: tuple[str, ...] = DEFAULT_SHAPES
     calibration_runs: int = 0  # global-search runs of the reference calibration (0: polish)
     discrepancy_draws: int = 8  # realisations of the discrepancy's error in the noise model
+    # with a reference: calibrate the sensor-level CALIBRATED candidates on healthy
+    # stretches of the references as long as the bag, too (reference_gains)
+    reference_windows: bool = True
 
 
 NO_REFERENCE = ("no reference: the diagnosis cannot separate model-form error of the twin "
@@ -99,6 +110,9 @@ class Reference:
     residual_rms: dict[str, float]  # calibrated twin's residual RMS on the references
     # per channel (f Hz, PSD) of the references' residuals after the discrepancy model
     spectra: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
+    # per channel: variance of that residual per squared input change (transient_model)
+    transient: dict[str, np.ndarray] = field(default_factory=dict)
+    bags: list[BagData] = field(default_factory=list, repr=False)  # the references read
 
 
 @dataclass
@@ -276,8 +290,10 @@ def learn_reference(paths: Sequence[str | Path | BagData], engine: Engine | None
         raise InputError(f"reference {', '.join(names)}: {exc}") from exc
     rms_ = {c: float(math.sqrt(np.nanmean(v))) for c, v in ms.items()}
     spectra: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    after = []
     for bag, R, rows in refs:  # the longest reference's grid; the largest level
         M, _ = disc.predict(disc.features(bag, bag.ty))
+        after.append((bag, R - M, rows & np.all(np.isfinite(R), axis=1)))
         dt = float(np.median(np.diff(bag.ty)))
         for k, c in enumerate(bag.channels):
             f, S = residual_spectrum(R[:, k] - M[:, k], rows, dt)
@@ -288,7 +304,158 @@ def learn_reference(paths: Sequence[str | Path | BagData], engine: Engine | None
                 f = f0 if f0.size >= f.size else f
             spectra[c] = (f, S)
     return Reference(sources=names, factors=factors, calibration=calib,
-                     discrepancy=disc, residual_rms=rms_, spectra=spectra)
+                     discrepancy=disc, residual_rms=rms_, spectra=spectra,
+                     transient=transient_model(after, refs[0][0].channels),
+                     bags=[b for b, _, _ in refs])
+
+
+def window(bag: BagData, t0: float, t1: float) -> BagData:
+    """The part of ``bag`` with stamps in [t0, t1] (s)."""
+    su = (bag.tu >= t0) & (bag.tu <= t1)
+    sy = (bag.ty >= t0) & (bag.ty <= t1)
+    return replace(bag, tu=bag.tu[su], U=bag.U[su], ty=bag.ty[sy], Y=bag.Y[sy],
+                   ngen=None if bag.ngen is None else bag.ngen[su],
+                   extras={k: v[su] for k, v in bag.extras.items()},
+                   source=f"{bag.source} [{t0 - bag.tu[0]:.0f}-{t1 - bag.tu[0]:.0f} s]")
+
+
+def reference_gains(bag: BagData, engine: Engine, opt: Options, ref: Reference,
+                    names: Sequence[str]) -> dict[str, Any]:
+    """What the candidates ``names`` gain (training likelihood ratio + held-out
+    sum-of-squares reduction, as in :func:`gt_twin.gap.scoring.significance_checks`) on
+    healthy stretches of the references as long as ``bag``: every full, non-overlapping
+    window of each reference, diagnosed against the reference as the bag is. The
+    reference is effect-free by definition, so what a candidate gains there is model-form
+    structure (dynamics the 5 s discrepancy cannot carry: probe lags, soakage), not an
+    effect. Returns {"gains": {label: largest gain}, "windows": n}."""
+    span = float(bag.ty[-1] - bag.ty[0]) if bag.ty.size > 1 else 0.0
+    sub = replace(opt, candidates=tuple(names), replicates=0, workers=1,
+                  reference_windows=False)
+    gains: dict[str, float] = {}
+    n = 0
+    if span <= opt.settle_s or not names:
+        return {"gains": gains, "windows": 0}
+    for rb in ref.bags:
+        t0 = float(rb.ty[0])
+        while t0 + span <= float(rb.ty[-1]) + 1e-9:
+            try:
+                d = diagnose(window(rb, t0, t0 + span), engine, None, sub, reference=ref)
+            except (InputError, ValueError):
+                t0 += span
+                continue
+            n += 1
+            for sc in d.ranking:
+                g = sc.lr_train - sc.dbic + sc.n_params * math.log(max(sc.n_test, 2))
+                gains[sc.label] = max(gains.get(sc.label, -math.inf), g)
+            t0 += span
+    return {"gains": gains, "windows": n}
+
+
+TRANSIENT_WINDOW_S = 10.0  # s, local mean square of the reference's residual
+TRANSIENT_FEATURES = ("dL5", "dI5", "dL30", "dI30")  # input changes (discrepancy features)
+TRANSIENT_STEP_S = 1.0  # s, rows of the references the fit uses
+
+
+def transient_inputs(bag: BagData, t: np.ndarray) -> np.ndarray:
+    """Squared changes of load and IGV over the last 5 and 30 s (:data:`TRANSIENT_FEATURES`,
+    :func:`gt_twin.gap.discrepancy.operating_point`) at times t, (N, 4)."""
+    op = DM.operating_point(bag, t)
+    return np.column_stack([op[k] ** 2 for k in TRANSIENT_FEATURES])
+
+
+def transient_model(refs: Sequence[tuple[BagData, np.ndarray, np.ndarray]],
+                    channels: Sequence[str]) -> dict[str, np.ndarray]:
+    """How much larger the references' residual after the discrepancy model is in
+    transients: per channel the non-negative coefficients b of
+    E^2(t) ~ a + sum_k b_k q_k(t) (non-negative least squares, scipy ``nnls``), E^2 the
+    local mean square over ``TRANSIENT_WINDOW_S`` and q the squared input changes
+    (:func:`transient_inputs`), on rows every ``TRANSIENT_STEP_S`` of every reference
+    ``(bag, residual after the model (N, C), rows used)``.
+
+    The discrepancy is fitted on 5 s block means, so dynamics faster than that (a
+    thermocouple rake's probe lags, metal heat soakage, the control loops' response to a
+    step) are left in its residual, in transients only; a stationary spectrum spreads them
+    over the whole bag. ``a`` (the stationary part) is already in the spectrum floor."""
+    from scipy.optimize import nnls
+
+    Q, E2 = [], []
+    for bag, E, rows in refs:
+        dt = float(np.median(np.diff(bag.ty))) if bag.ty.size > 1 else 1.0
+        w = max(int(round(TRANSIENT_WINDOW_S / dt)), 1)
+        step = max(int(round(TRANSIENT_STEP_S / dt)), 1)
+        idx = np.flatnonzero(rows)
+        if idx.size < 2 * w:
+            continue
+        sl = slice(idx[0], idx[-1] + 1)
+        e2 = np.column_stack([rolling_mean(np.where(rows[sl], E[sl, k], 0.0) ** 2, w)
+                              for k in range(E.shape[1])])
+        keep = rows[sl][::step]
+        Q.append(transient_inputs(bag, bag.ty[sl][::step])[keep])
+        E2.append(e2[::step][keep])
+    if not Q:
+        return {}
+    q = np.vstack(Q)
+    e2 = np.vstack(E2)
+    scale = np.maximum(q.std(axis=0), 1e-12)
+    A = np.column_stack([np.ones(q.shape[0]), q / scale])
+    out = {}
+    for k, c in enumerate(channels):
+        sc = max(float(np.mean(e2[:, k])), 1e-300)
+        coef, _ = nnls(A, e2[:, k] / sc)
+        out[c] = coef[1:] * sc / scale
+    return out
+
+
+def add_transient(noise: Any, bag: BagData, b: dict[str, np.ndarray]) -> dict[str, Any]:
+    """The references' transient excess (:func:`transient_model`) added to the noise
+    model's local scale, in place: g(t)^2 + q(t) b / total^2 (the noise level ``total``
+    and the spectrum unchanged). Returns per channel the largest added sd (fractions)."""
+    if not b:
+        return {}
+    q = transient_inputs(bag, bag.ty)
+    out = {}
+    for c, coef in b.items():
+        ch = noise.channels.get(c)
+        if ch is None or ch.g.size != q.shape[0]:
+            continue
+        vx = q @ coef
+        tot2 = max(noise.total[c] ** 2, 1e-300)
+        ch.g = np.sqrt(ch.g ** 2 + vx / tot2)
+        out[c] = {"coefficients": [float(v) for v in coef],
+                  "max_added_sd": float(math.sqrt(max(float(vx.max()), 0.0)))}
+    return out
+
+
+def level_sd(disc: DM.Discrepancy, noise: Any, rows: np.ndarray) -> dict[str, Any]:
+    """The bag-wide level uncertainty per channel (fractions) the noise model needs besides
+    the discrepancy draws (:meth:`Discrepancy.draws`).
+
+    The discrepancy's calibrated predictive variance of a 5 s block mean is
+    c^2 (x' Sigma_beta x + s^2); the draws carry c^2 x' Sigma_beta x and an offset of
+    variance (c^2 - 1) s^2, on the assumption that the in-sample block scatter s^2 is the
+    bag's own noise. It is not: the bag's noise realisations have a block-mean variance far
+    below s^2 (docs/gap.md §10, session 6), and the held-out block errors the calibration
+    measures are slow structure the basis misses, a level over a bag of minutes. The rest,
+    s^2 less the noise realisations' own block-mean variance, is added as a level."""
+    B = max(int(round(DM.BLOCK_S / max(noise.dt, 1e-9))), 1)
+    idx = np.flatnonzero(rows)
+    out: dict[str, Any] = {"channels": {}}
+    for j, c in enumerate(noise.names):
+        m = disc.models[c]
+        bm = []
+        for Wn in noise.null:
+            x = Wn[idx, j]
+            x = x[np.isfinite(x)]
+            nb = x.size // B
+            if nb:
+                bm.append(float(np.mean(x[:nb * B].reshape(nb, B).mean(axis=1) ** 2)))
+        own = float(np.mean(bm)) if bm else 0.0
+        extra = math.sqrt(max(m.fit.s2 - own, 0.0))
+        out["channels"][c] = {"block_scatter": math.sqrt(m.fit.s2),
+                              "noise_block_rms": math.sqrt(own),
+                              "offset_sd_draws": math.sqrt(max(m.c2 - 1.0, 0.0) * m.fit.s2),
+                              "added_sd": extra}
+    return out
 
 
 def model_form_where(bag: BagData, M: np.ndarray, V: np.ndarray, rows: np.ndarray,
@@ -354,10 +521,13 @@ def diagnose(bag: BagData, engine: Engine | None = None,
         noise = augment(noise, draws, rows & ok, note="discrepancy model's prediction error "
                         f"included ({opt.discrepancy_draws} realisations); spectrum at least "
                         "the reference's residual spectrum", floor=reference.spectra)
+        transient = add_transient(noise, bag, reference.transient)
+        level = level_sd(disc, noise_plain, rows & ok)
+        add_level(noise, {c: v["added_sd"] for c, v in level["channels"].items()}, rows & ok)
         offset = np.where(ok[:, None], M, 0.0)
         R0 = np.where(ok[:, None], R0 - offset, R0)
         ref_d = {"bags": reference.sources, "calibration": reference.calibration,
-                 "discrepancy": disc.summary(),
+                 "discrepancy": disc.summary(), "level": level, "transient": transient,
                  "coverage": disc.coverage(bag, bag.ty[rows]),
                  "model_form": model_form_where(bag, M, V, rows & ok, noise_plain, spec,
                                                 reference),
@@ -391,6 +561,13 @@ def diagnose(bag: BagData, engine: Engine | None = None,
         lab = f.candidate.label
         s_tr, s_te = sums_of_squares(f.R, noise, train, test)
         lr_null[lab] = max(lr_null.get(lab, -math.inf), (s0_tr - s_tr) + (s0_te - s_te))
+    if reference is not None and opt.reference_windows:
+        sensor = [c.name for c in calib if c.sensor_only]
+        rg = reference_gains(bag, engine if engine is not None else Engine(), opt,
+                             reference, sensor)
+        for lab, g in rg["gains"].items():
+            lr_null[lab] = max(lr_null.get(lab, -math.inf), g)
+        ref_d["reference_gains"] = rg  # type: ignore[index]
     S0 = sums_of_squares(R0, noise, train, test)
     null = score("none", "none", {}, {}, 0, R0, R0, S0, noise, train, test)
     ranking = [score(f.candidate.label, f.candidate.name, f.values, dict(f.candidate.options),

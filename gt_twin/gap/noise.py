@@ -265,6 +265,25 @@ def augment(noise: NoiseModel, extras: list[np.ndarray], use: np.ndarray,
     return out
 
 
+def add_level(noise: NoiseModel, sd: dict[str, float], use: np.ndarray) -> NoiseModel:
+    """The noise model with an extra bag-wide level offset per channel, standard deviation
+    ``sd[c]`` (fractions), in place: its variance goes into the zero-frequency bin of the
+    spectrum, where a constant offset has all its power (n sd^2 / mean(g^2) for the block
+    of ``use``, the periodogram's normalisation); the noise level ``total`` and the other
+    bins are unchanged."""
+    idx = np.flatnonzero(use)
+    if idx.size == 0:
+        return noise
+    n = int(idx[-1] - idx[0] + 1)
+    for c, v in sd.items():
+        ch = noise.channels.get(c)
+        if ch is None or not (v > 0.0 and math.isfinite(v)) or ch.S.size == 0:
+            continue
+        g2 = float(np.mean(ch.g[idx[0]:idx[-1] + 1] ** 2))
+        ch.S[0] += n * v * v / max(g2, 1e-300)
+    return noise
+
+
 def replicate(bag: BagData, spec: TwinSpec, noise: NoiseModel, seed: int = 1,
               truth_smooth_s: float = TRUTH_SMOOTH_S) -> BagData:
     """An effect-free bag with this bag's operating history and noise (for calibration).
