@@ -301,3 +301,43 @@ def test_level_sd_is_block_scatter_less_the_noise_block_means() -> None:
         assert out[c]["added_sd"] == pytest.approx(want, rel=0.05, abs=2e-6), c
         assert out[c]["noise_block_rms"] == pytest.approx(math.sqrt(nb2), rel=0.1)
     assert out["P7"]["added_sd"] == 0.0  # never negative
+
+
+def test_transient_model_finds_the_excess_in_transients_only() -> None:
+    """A residual whose variance grows with the squared 5 s load change (sd 1e-3 plus an
+    excess of variance 0.05 x dL5^2, up to 1.8 x the noise sd) gives that coefficient on
+    dL5^2 (NNLS on the 10 s local mean square: measured 0.95 of it; bounds 0.6-1.6) and
+    next to none on a channel without one (measured 0.6 % of the excess; bound 5 %);
+    added to a noise model it raises the local scale only where the load moves."""
+    from gt_twin.gap.diagnosis import TRANSIENT_FEATURES, add_transient, transient_model
+
+    rng = np.random.default_rng(8)
+    b = _synthetic_bag(2)
+    op = DM.operating_point(b, b.ty)
+    n = b.ty.size
+    E = rng.standard_normal((n, 5)) * 1e-3
+    E[:, 2] += rng.standard_normal(n) * np.sqrt(0.05 * op["dL5"] ** 2)
+    rows = b.ty >= 30
+    coef = transient_model([(b, E, rows)], ("T3", "P3", "T7", "P7", "Ngen"))
+    k = TRANSIENT_FEATURES.index("dL5")
+    assert 0.6 * 0.05 < coef["T7"][k] < 1.6 * 0.05, coef["T7"]
+    q = np.column_stack([op[f] ** 2 for f in TRANSIENT_FEATURES])
+    assert float(np.max(q @ coef["T3"])) < 0.05 * float(np.max(q @ coef["T7"]))
+    noise, _ = _white_model(n, 1e-3, 4, 9)
+    g0 = noise.channels["T7"].g.copy()
+    add_transient(noise, b, coef)
+    g = noise.channels["T7"].g
+    moving = op["dL5"] ** 2 > np.quantile(op["dL5"] ** 2, 0.9)
+    still = op["dL5"] ** 2 < np.quantile(op["dL5"] ** 2, 0.1)
+    assert np.mean(g[moving] / g0[moving]) > 1.05 and np.allclose(g[still], g0[still],
+                                                                  rtol=0.02)
+
+
+def test_window_cuts_inputs_and_measurements() -> None:
+    from gt_twin.gap.diagnosis import window
+
+    b = _synthetic_bag(3, duration=600.0)
+    w = window(b, 100.0, 400.0)
+    assert w.tu[0] == 100.0 and w.tu[-1] == 400.0 and w.ty.size == 301
+    assert w.U.shape == (301, b.U.shape[1]) and np.array_equal(w.ngen, b.ngen[100:401])
+    assert "[100-400 s]" in w.source
