@@ -155,16 +155,23 @@ def _stream(model, bag, R, cfg=None) -> RM.ReferenceMonitor:
     return mon
 
 
-def test_streaming_monitor_equals_the_batch_blocks():
-    model = _model()
-    bag, R = synth(6, hours=1.0, step=(1, 2400.0, 3e-3))
+def _stream_and_batch(model, bag, R, atol: float):
+    """The streaming monitor and the batch blocks on the same bag: equal z (to ``atol``);
+    returns (monitor, batch output, block times)."""
     mon = _stream(model, bag, R)
     rows = bag.ty >= 60.0
     X, Y, tb = RM.block_features(bag, bag.ty[rows], R[rows], model.discrepancy)
     out = RM.run_blocks(model, X, Y, tb, RM.MonitorConfig())
     # the last block waits for inputs 2.5 s beyond it (centred smoothing): one fewer
     assert mon.blocks == tb.size - 1
-    np.testing.assert_allclose(mon.z, out["z"][mon.blocks - 1], atol=1e-9)
+    np.testing.assert_allclose(mon.z, out["z"][mon.blocks - 1], atol=atol)
+    return mon, out, tb
+
+
+def test_streaming_monitor_equals_the_batch_blocks():
+    model = _model()
+    bag, R = synth(6, hours=1.0, step=(1, 2400.0, 3e-3))
+    mon, out, tb = _stream_and_batch(model, bag, R, atol=1e-9)
     first_batch = tb[np.flatnonzero(out["ewma"][:, 1] >= WARN)[0]]
     first_stream = next(h["t_s"] for h in mon.alarms.history if h["source"] == "P3")
     # the batch block time is its mean (1 Hz: the 3rd of 5 rows), the stream its last row
@@ -444,12 +451,7 @@ def test_soak_feature_learns_a_900_s_lag_the_load_changes_cannot() -> None:
     assert e1 < 1.15 * floor, (e1, floor)
     assert e0 > 2.5 * e1, (e0, e1)
     bag, R = _soak_bag(24, hours=1.0)
-    mon = _stream(soak, bag, R)
-    rows = bag.ty >= 60.0
-    X, Y, tb = RM.block_features(bag, bag.ty[rows], R[rows], soak.discrepancy)
-    out = RM.run_blocks(soak, X, Y, tb, RM.MonitorConfig())
-    assert mon.blocks == tb.size - 1
-    np.testing.assert_allclose(mon.z, out["z"][mon.blocks - 1], atol=1e-6)
+    _stream_and_batch(soak, bag, R, atol=1e-6)
 
 
 def test_slow_wander_estimates_the_variance_of_a_slow_component() -> None:

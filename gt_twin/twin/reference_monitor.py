@@ -684,7 +684,7 @@ def run_blocks(model: ReferenceModel, X: np.ndarray, Y: np.ndarray, tb: np.ndarr
     held, _ = model.gate(X, np.full(X.shape[0], mid) if T0 is None else T0, cfg)
     z = _ar1_z(u, tb, model.phi, np.concatenate([[False], held[:-1]]))
     det = BlockDetectors(model.channels, model.corr, cfg, model.offset_sd, model.offset_dof,
-                               model.slow_sd)
+                         model.slow_sd)
     K, C = u.shape
     out = {"ewma": np.zeros((K, C), dtype=np.int8), "cusum": np.zeros((K, C), dtype=np.int8),
            "mewma": np.zeros(K, dtype=np.int8), "z": z, "held": held,
@@ -875,13 +875,13 @@ class ReferenceMonitor:
                 self._inputs.clear()
             else:
                 return
-        x = ngen / DM.LOAD_REF_W
-        if not self._inputs:
-            self._lag[:] = x  # soaked at the first load (as DM.load_lag)
-        else:
-            dt = t - self._inputs[-1][0]
-            a = np.exp(-dt / np.asarray(self._taus)) if self._taus else self._lag
-            self._lag = a * self._lag + (1.0 - a) * x
+        if self._taus:  # the soak features' load lags (none by default)
+            x = ngen / DM.LOAD_REF_W
+            if not self._inputs:
+                self._lag[:] = x  # soaked at the first load (as DM.load_lag)
+            else:
+                a = np.exp(-(t - self._inputs[-1][0]) / np.asarray(self._taus))
+                self._lag = a * self._lag + (1.0 - a) * x
         self._inputs.append((t, T0, ngen, igv, *self._lag.tolist()))
         while self._inputs and self._inputs[0][0] < t - self._keep_s:
             self._inputs.popleft()
