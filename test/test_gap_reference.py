@@ -341,3 +341,31 @@ def test_window_cuts_inputs_and_measurements() -> None:
     assert w.tu[0] == 100.0 and w.tu[-1] == 400.0 and w.ty.size == 301
     assert w.U.shape == (301, b.U.shape[1]) and np.array_equal(w.ngen, b.ngen[100:401])
     assert "[100-400 s]" in w.source
+
+
+def test_block_test_needs_a_material_size() -> None:
+    """White noise sd 1e-3 at 10 Hz plus a 60 s sine on T7: the 10 s block means' RMS
+    beyond the realisations' own is the sine's, a/sqrt(2) x sinc(pi 10/60) = 0.955 a/sqrt(2)
+    (a block mean of a sine), in noise levels; an amplitude of 0.3 noise levels is
+    significant on the block test's p and ratio but below MATERIAL_TEST (0.5), 1.5 is above.
+    Measured: 0.199 and 0.994 against 0.202 and 1.012; channels without the sine 0-0.06
+    (bound 0.1)."""
+    from gt_twin.gap.scoring import MATERIAL_TEST, noise_tests, within_noise
+
+    n = 6000
+    noise, use = _white_model(n, 1e-3, 40, 11)
+    t = np.arange(n) * 0.1
+    rng = np.random.default_rng(12)
+    gain = math.sin(math.pi / 6) / (math.pi / 6)
+    for a, material in ((0.3, False), (1.5, True)):
+        R = rng.standard_normal((n, 5)) * 1e-3
+        R[:, 2] += a * 1e-3 * np.sin(2 * math.pi * t / 60.0)
+        tests = noise_tests(t, R, noise, use)
+        nt = tests["T7"]
+        want = a * gain / math.sqrt(2.0) * 1e-3 / noise.total["T7"]
+        assert nt.block_size == pytest.approx(want, rel=0.15, abs=0.03), (a, nt.block_size)
+        assert nt.p_block < 1e-6 and nt.block_ratio > 1.25  # the test alone would fail it
+        assert (nt.block_size >= MATERIAL_TEST) is material
+        assert within_noise(tests) is not material
+        for c in ("T3", "P3", "P7", "Ngen"):
+            assert tests[c].block_size < 0.1, (c, tests[c].block_size)

@@ -31,10 +31,7 @@ from gt_twin.gap.data import MEASURED  # noqa: E402
 from gt_twin.gap.diagnosis import Diagnosis  # noqa: E402
 from gt_twin.gap.scoring import (  # noqa: E402
     ALPHA,
-    BLOCK_S,
     DBIC_MIN,
-    MATERIAL_TEST,
-    VAR_MATERIAL,
     NoiseTest,
     Score,
     significance_checks,
@@ -301,19 +298,9 @@ def agreement(d: Diagnosis) -> list[str]:
 
 
 def _failed_noise_tests(d: Diagnosis) -> str:
-    """Which channel fails which noise test (scoring.NoiseTest.significant), in words."""
+    """Which channel fails which noise test (scoring.NoiseTest.failures), in words."""
     a = ALPHA / (3 * max(len(d.tests), 1))
-    out = []
-    for c, t in d.tests.items():
-        nt = NoiseTest(**t)
-        if (nt.p_level < a and nt.size >= MATERIAL_TEST):
-            out.append(f"{c} bias or trend of {nt.size:.1f} noise levels (p = {nt.p_level:.2g})")
-        if nt.p_var < a and nt.var_ratio >= VAR_MATERIAL:
-            out.append(f"{c} variance {nt.var_ratio:.2f} x the noise's (p = {nt.p_var:.2g})")
-        if nt.p_block < a and nt.block_ratio >= VAR_MATERIAL:
-            out.append(f"{c} {BLOCK_S:g} s block means {nt.block_ratio:.2f} x the noise's "
-                       f"(low-frequency structure, p = {nt.p_block:.2g})")
-    return "; ".join(out)
+    return "; ".join(f"{c} {f}" for c, t in d.tests.items() for f in NoiseTest(**t).failures(a))
 
 
 def _why(d: Diagnosis) -> list[str]:

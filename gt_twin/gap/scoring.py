@@ -51,6 +51,8 @@ SHRINK_HIGH = 0.9  # an effect removing this much is the verdict even if structu
 SHRINK_NOISE = 0.75
 LEFT_MAX = 0.5
 BLOCK_S = 10.0  # s, block length of the low-frequency test
+# The block test's structure must also reach MATERIAL_TEST noise levels: the RMS of the
+# residual's BLOCK_S means beyond the noise realisations' own (docs/gap.md §10, session 7).
 VAR_MATERIAL = 1.25  # whitened variance ratio that counts as material excess
 KAPPA = 3.0  # a calibrated candidate must gain KAPPA times its gain on effect-free data
 DBIC_MIN = 10.0  # held-out BIC gain that counts as strong evidence (Kass & Raftery 1995)
@@ -195,11 +197,34 @@ class NoiseTest:
     block_ratio: float  # block-mean chi2 / dof
     p_block: float
     size: float  # largest of |bias|, |trend x half duration| in noise levels
+    # RMS of the BLOCK_S means beyond the noise realisations' own, in noise levels (None:
+    # the noise model holds no realisations, no floor)
+    block_size: float | None = None
+
+    def failures(self, alpha: float) -> list[str]:
+        """The tests this channel fails at level ``alpha`` and material size, in words."""
+        out = []
+        if self.p_level < alpha and self.size >= MATERIAL_TEST:
+            out.append(f"bias or trend of {self.size:.1f} noise levels (p = {self.p_level:.2g})")
+        if self.p_var < alpha and self.var_ratio >= VAR_MATERIAL:
+            out.append(f"variance {self.var_ratio:.2f} x the noise's (p = {self.p_var:.2g})")
+        if self.p_block < alpha and self.block_ratio >= VAR_MATERIAL and \
+                (self.block_size is None or self.block_size >= MATERIAL_TEST):
+            beyond = ("" if self.block_size is None else
+                      f", {self.block_size:.1f} noise levels beyond it")
+            out.append(f"{BLOCK_S:g} s block means {self.block_ratio:.2f} x the noise's"
+                       f"{beyond} (low-frequency structure, p = {self.p_block:.2g})")
+        return out
 
     def significant(self, alpha: float) -> bool:
-        return (self.p_level < alpha and self.size >= MATERIAL_TEST) or \
-            (self.p_var < alpha and self.var_ratio >= VAR_MATERIAL) or \
-            (self.p_block < alpha and self.block_ratio >= VAR_MATERIAL)
+        return bool(self.failures(alpha))
+
+
+def _block_ms(x: np.ndarray, B: int) -> float:
+    """Mean square of the means of consecutive blocks of B samples of x (NaN as 0)."""
+    x = np.where(np.isfinite(x), x, 0.0)
+    nb = x.size // B
+    return float(np.mean(x[:nb * B].reshape(nb, B).mean(axis=1) ** 2)) if nb else 0.0
 
 
 def noise_tests(t: np.ndarray, R: np.ndarray, noise: NoiseModel, rows: np.ndarray
@@ -225,11 +250,15 @@ def noise_tests(t: np.ndarray, R: np.ndarray, noise: NoiseModel, rows: np.ndarra
         q = float(np.sum(blocks ** 2) / B)
         s = noise.total[c]
         size = max(abs(b[0]), abs(b[1]) * span / 7200.0) / s
+        own = [_block_ms(W[rows, k], B) for W in noise.null]
+        bsize = (math.sqrt(max(_block_ms(r[rows], B) - float(np.mean(own)), 0.0)) / s
+                 if own else None)
         out[c] = NoiseTest(
             channel=c, bias=float(b[0]), bias_se=float(se[0]), trend_per_h=float(b[1]),
             trend_se=float(se[1]), p_level=chi2_sf(chi2, 2), var_ratio=ss / n,
             p_var=float(sst.norm.sf((ss - n) / math.sqrt(2.0 * n))),
-            block_ratio=q / max(nb, 1), p_block=chi2_sf(q, max(nb, 1)), size=size)
+            block_ratio=q / max(nb, 1), p_block=chi2_sf(q, max(nb, 1)), size=size,
+            block_size=bsize)
     return out
 
 
