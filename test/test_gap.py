@@ -90,7 +90,7 @@ def test_sensor_bias_found_on_its_channel(diagnose):
     _, d = diagnose(_case("sensor_bias", 0.01, "mixed", 13, {"channel": "P7"}))
     assert d.verdict == "sensor_bias", d.reason
     best = d.how_far()
-    assert best["label"] == "sensor_bias[P7]"
+    assert best["label"] == "sensor_bias[P7,const]"  # a constant bias: the constant form
     assert abs(best["params"]["bias"] - 0.01) < 0.002
 
 
@@ -127,9 +127,19 @@ def test_saturating_shapes_are_extra_candidates_of_the_same_effects():
 
     base = library_candidates(shapes=())
     full = library_candidates()
-    extra = [c for c in full if c.shape]
-    assert len(full) == len(base) + 2 and len(SHAPES) == 3
+    extra = [c for c in full if c.shape == "sat"]
+    const = [c for c in full if c.shape == "const"]
+    assert len(full) == len(base) + 2 + len(E.BIAS_CHANNELS) and len(SHAPES) == 4
     assert {c.label for c in extra} == {"compressor_fouling[sat]", "inlet_filter_dp[sat]"}
+    assert {c.label for c in const} == {f"sensor_bias[{ch},const]" for ch in E.BIAS_CHANNELS}
+    for c in const:  # the library's constant-bias mode: one parameter (+1 for the channel)
+        assert c.spec.params == ("bias",) and c.n_params == 2
+        y = {"T3": 600.0, "P3": 1.2e6, "T7": 800.0, "P7": 1.05e5}
+        ch = dict(c.options)["channel"]
+        got = c.effect({"bias": 0.01}).measured(3600.0, y, 0.1)
+        assert got[ch] == pytest.approx(1.01 * y[ch], rel=1e-12)
+        assert {k: v for k, v in got.items() if k != ch} == {k: v for k, v in y.items()
+                                                              if k != ch}
     for c in extra:
         # level, asymptote, time constant (+ fouling's efficiency and pressure-rise ratios,
         # session 5): BIC counts them all
@@ -210,3 +220,21 @@ def test_derivative_on_repeated_stamps_is_finite() -> None:
         d = _gradient(2.0 * t + 1.0, t)
     np.testing.assert_allclose(d, 2.0, rtol=1e-12)
     assert np.all(_gradient(np.ones(3), np.zeros(3)) == 0.0)
+
+
+def test_bias_shapes_on_simulated_outputs():
+    """The twin's vectorised sensor path applies the constant form as x (1 + bias) and
+    sends the stepped form through its own hook (it once read a 'drift' it does not have):
+    T7 800 K, bias 1 %, step at 300 s with a 30 s rise (candidates.STEP_RISE_S)."""
+    from gt_twin.gap.candidates import STEP_RISE_S, Candidate
+    from gt_twin.gap.twin import apply_measured
+
+    t = np.array([0.0, 100.0, 300.0, 300.0 + STEP_RISE_S / 2, 300.0 + STEP_RISE_S, 600.0])
+    Y = np.tile([600.0, 1.2e6, 800.0, 1.05e5, 1.0], (t.size, 1))
+    c = Candidate("sensor_bias", (("channel", "T7"),), "const")
+    assert apply_measured([c.effect({"bias": 0.01})], t, Y)[:, 2] == pytest.approx(
+        np.full(t.size, 808.0), rel=1e-12)
+    s = Candidate("sensor_bias", (("channel", "T7"),), "step")
+    got = apply_measured([s.effect({"bias": 0.01, "t_on_s": 300.0})], t, Y)
+    assert got[:, 2] == pytest.approx([800.0, 800.0, 800.0, 804.0, 808.0, 808.0], rel=1e-12)
+    assert np.array_equal(got[:, [0, 1, 3, 4]], Y[:, [0, 1, 3, 4]])

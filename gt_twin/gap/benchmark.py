@@ -624,7 +624,7 @@ def fitted_level(effect: str, params: dict[str, float], t_s: float) -> float | N
     if effect == "inlet_filter_dp":
         return p["dP0"] + p["dP_inf"] * sat if "dP0" in p else p["dP"]
     if effect == "sensor_bias":
-        return p["bias"] + p["drift"] * h
+        return p["bias"] + p.get("drift", 0.0) * h
     if effect == "fuel_lhv_drift":
         return p["dLHV"] + p["dLHV_rate"] * h
     key = {"turbine_erosion": "dW", "exhaust_back_pressure": "dP", "igv_offset": "offset",

@@ -27,7 +27,12 @@ IEC 60770 faults) is ``step``: reading x (1 + bias r(t - t_on_s)), r a linear ri
 ``STEP_RISE_S`` (so that the onset has a gradient), the onset fitted; started at quarter
 points of the training span. ``sat`` is on by default, ``step`` on request
 (``library_candidates(shapes=("sat", "step"))``): the benchmarks' effects start at the
-bag's start, so it is not measured there.
+bag's start, so it is not measured there. ``const`` (on by default) is the library's own
+constant-bias mode of a sensor bias (:func:`gt_twin.plant.effects.make_effect` draws a
+constant bias or a drift): a junction or electronics offset is a constant (ASTM E230), a
+drift a separate fault (IEC 60770). Fitted as bias + drift alone, a constant bias borrows
+a drift from the first 60 % of the bag's model-form wander and extrapolates it into the
+held-out 40 % (docs/gap.md §10, session 7).
 """
 
 from __future__ import annotations
@@ -110,6 +115,14 @@ class SteppedBias(E.SensorBias):
         return {**y_si, ch: y_si[ch] * (1.0 + self.values["bias"] * r)}
 
 
+class ConstantBias(E.SensorBias):
+    """A constant bias on one channel: reading x (1 + bias)."""
+
+    def measured(self, t_s, y_si, dt):
+        ch = self.options["channel"]
+        return {**y_si, ch: y_si[ch] * (1.0 + self.values["bias"])}
+
+
 # (effect, shape): parameters, bounds, class
 SHAPES: dict[tuple[str, str], tuple[tuple[str, ...], tuple[tuple[float, float], ...],
                                     type[E.Effect]]] = {
@@ -123,8 +136,9 @@ SHAPES: dict[tuple[str, str], tuple[tuple[str, ...], tuple[tuple[float, float], 
                                  SaturatingFilter),
     ("sensor_bias", "step"): (("bias", "t_on_s"), ((-0.05, 0.05), ONSET_BOUNDS_S),
                               SteppedBias),
+    ("sensor_bias", "const"): (("bias",), ((-0.05, 0.05),), ConstantBias),
 }
-DEFAULT_SHAPES = ("sat",)
+DEFAULT_SHAPES = ("sat", "const")
 MAX_NFEV_MODEL = 8
 MAX_NFEV_SENSOR = 40
 
@@ -182,6 +196,8 @@ class Candidate:
         out = []
         if self.shape == "step":
             return [{"bias": m, "t_on_s": q * span_s} for m in mags for q in (0.25, 0.5, 0.75)]
+        if self.shape == "const":
+            return [{"bias": m} for m in mags]
         if self.shape:  # the asymptote at the range's ends, tau at its starts
             p0, pinf, ptau = self.spec.params[:3]
             extra = {p: FOUL_RATIO_STARTS[p] for p in self.spec.params[3:]}
@@ -200,7 +216,7 @@ class Candidate:
 
 def library_candidates(shapes: Sequence[str] = DEFAULT_SHAPES) -> list[Candidate]:
     """Every library effect; effects with options expand into one candidate per choice;
-    also the extra time ``shapes`` of :data:`SHAPES` (default ``sat``; () none)."""
+    also the extra time ``shapes`` of :data:`SHAPES` (default ``sat``, ``const``; () none)."""
     out = []
     for name, s in E.EFFECTS.items():
         opts: list[tuple[tuple[str, str], ...]] = [()]

@@ -173,9 +173,12 @@ def apply_measured(effects: Sequence[E.Effect], t: np.ndarray, Y: np.ndarray,
         if isinstance(e, E.TcLag):
             j = list(names).index("T7")
             out[:, j] = lag_series(t, out[:, j], e.values["tau"])
-        elif isinstance(e, E.SensorBias):
+        elif isinstance(e, E.SensorBias) and set(e.values) <= {"bias", "drift"}:
+            # the library's bias + drift, or its constant mode (candidates.ConstantBias);
+            # other time shapes (a step) go through their own hook below
             j = list(names).index(e.options["channel"])
-            out[:, j] *= 1.0 + e.values["bias"] + e.values["drift"] * np.maximum(t, 0) / 3600
+            out[:, j] *= (1.0 + e.values["bias"]
+                          + e.values.get("drift", 0.0) * np.maximum(t, 0) / 3600)
         elif isinstance(e, E.HeatSoakage):
             for ch in e.CHANNELS:
                 j = list(names).index(ch)
