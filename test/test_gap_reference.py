@@ -334,10 +334,8 @@ def test_transient_model_finds_the_excess_in_transients_only() -> None:
 
 
 def test_window_cuts_inputs_and_measurements() -> None:
-    from gt_twin.gap.diagnosis import window
-
     b = _synthetic_bag(3, duration=600.0)
-    w = window(b, 100.0, 400.0)
+    w = b.window(100.0, 400.0)
     assert w.tu[0] == 100.0 and w.tu[-1] == 400.0 and w.ty.size == 301
     assert w.U.shape == (301, b.U.shape[1]) and np.array_equal(w.ngen, b.ngen[100:401])
     assert "[100-400 s]" in w.source

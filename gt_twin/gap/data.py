@@ -23,7 +23,7 @@ at a vane stop biases the input), the diagnosis runs the twin on an envelope wid
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -105,6 +105,15 @@ class BagData:
         """Zero-order-hold inputs at times t (s): the last input stamped at or before t."""
         k = np.searchsorted(self.tu, t, side="right") - 1
         return self.U[np.clip(k, 0, self.tu.size - 1)]
+
+    def window(self, t0: float, t1: float) -> BagData:
+        """The part of the bag with stamps in [t0, t1] (s)."""
+        su = (self.tu >= t0) & (self.tu <= t1)
+        sy = (self.ty >= t0) & (self.ty <= t1)
+        return replace(self, tu=self.tu[su], U=self.U[su], ty=self.ty[sy], Y=self.Y[sy],
+                       ngen=None if self.ngen is None else self.ngen[su],
+                       extras={k: v[su] for k, v in self.extras.items()},
+                       source=f"{self.source} [{t0 - self.tu[0]:.0f}-{t1 - self.tu[0]:.0f} s]")
 
 
 def _sorted_unique(stamps: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

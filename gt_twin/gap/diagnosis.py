@@ -309,16 +309,6 @@ def learn_reference(paths: Sequence[str | Path | BagData], engine: Engine | None
                      bags=[b for b, _, _ in refs])
 
 
-def window(bag: BagData, t0: float, t1: float) -> BagData:
-    """The part of ``bag`` with stamps in [t0, t1] (s)."""
-    su = (bag.tu >= t0) & (bag.tu <= t1)
-    sy = (bag.ty >= t0) & (bag.ty <= t1)
-    return replace(bag, tu=bag.tu[su], U=bag.U[su], ty=bag.ty[sy], Y=bag.Y[sy],
-                   ngen=None if bag.ngen is None else bag.ngen[su],
-                   extras={k: v[su] for k, v in bag.extras.items()},
-                   source=f"{bag.source} [{t0 - bag.tu[0]:.0f}-{t1 - bag.tu[0]:.0f} s]")
-
-
 def reference_gains(bag: BagData, engine: Engine, opt: Options, ref: Reference,
                     names: Sequence[str]) -> dict[str, Any]:
     """What the candidates ``names`` gain (training likelihood ratio + held-out
@@ -339,7 +329,7 @@ def reference_gains(bag: BagData, engine: Engine, opt: Options, ref: Reference,
         t0 = float(rb.ty[0])
         while t0 + span <= float(rb.ty[-1]) + 1e-9:
             try:
-                d = diagnose(window(rb, t0, t0 + span), engine, None, sub, reference=ref)
+                d = diagnose(rb.window(t0, t0 + span), engine, None, sub, reference=ref)
             except (InputError, ValueError):
                 t0 += span
                 continue
