@@ -58,6 +58,10 @@ def test_false_alarm_target_is_the_plants(tmp_path, plant, n_none, alarms, passe
     table = B.markdown_table(sc)
     assert ("<= 2% on >= 150 effect-free" in table) is (plant == "variant")
     assert ("<= 5%" in table) is (plant == "twin")
+    if plant == "variant":  # effect-free cases only: no top-1 to state (it printed 98 %)
+        top1 = sc["targets"]["top1_accuracy_detectable"]
+        assert top1["value"] is None and top1["pass"] is False
+        assert "no effect case here" in top1["text"]
 
 
 def test_variant_targets_detectable_accuracy_and_magnitudes(tmp_path) -> None:

@@ -766,11 +766,15 @@ def targets(sc: dict[str, Any], per_class: dict[str, list[bool]]) -> dict[str, d
     errs = [abs(m["rel_error"]) for m in sc["magnitude"] if m.get("rel_error") is not None]
     within = float(np.mean([e <= tol for e in errs])) if errs else None
     n_none = sc["none_cases"]
+    # effect-free cases count as detectable (their right verdict is none / model_form); a run
+    # of effect-free cases only measures the false alarms, not the top-1
+    top1 = sc["top1_accuracy_detectable"] if sc["detectable_cases"] > n_none else None
     return {
         "top1_accuracy_detectable": {
-            "target": VT["top1_accuracy_detectable"], "value": sc["top1_accuracy_detectable"],
-            "pass": at_least(sc["top1_accuracy_detectable"], VT["top1_accuracy_detectable"]),
-            "text": f">= {VT['top1_accuracy_detectable']:.0%} on oracle-detectable cases"},
+            "target": VT["top1_accuracy_detectable"], "value": top1,
+            "pass": at_least(top1, VT["top1_accuracy_detectable"]),
+            "text": f">= {VT['top1_accuracy_detectable']:.0%} on oracle-detectable cases"
+                    + ("" if top1 is not None else " (no effect case here)")},
         "false_alarm_rate": {
             "target": VT["false_alarm_rate"], "value": fa, "cases": n_none,
             "pass": fa is not None and fa <= VT["false_alarm_rate"]
