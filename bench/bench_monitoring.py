@@ -88,7 +88,7 @@ def _cached(args, key: str, make):
         return make()
     import pickle
 
-    tag = f"{key}_r{args.rate:g}_c{args.control_hz:g}"
+    tag = f"{key}_r{args.rate:g}_c{args.control_hz:g}" + ("_hum" if args.humidity else "")
     f = Path(args.cache) / f"{tag}.pkl"
     if f.exists():
         return pickle.loads(f.read_bytes())
@@ -126,8 +126,18 @@ def _simulate(unit: int, profile: str, seconds: float, seed: int, args, effects=
 
 def _simulate_now(unit: int, profile: str, seconds: float, seed: int, args, effects=()):
     run = VariantPlant(Variant.draw(unit), profile, seconds, seed=seed, rate_hz=args.rate,
-                       control_hz=args.control_hz, effects=list(effects)).run()
-    return from_series(run.inputs, run.measurements, Engine(), mode="grid")
+                       control_hz=args.control_hz, effects=list(effects),
+                       instrumented=args.humidity).run()
+    return _bag(run)
+
+
+def _bag(run):
+    """The run as the twin reads it; of the instrumented plant's extra channels only the
+    ambient humidity transmitter is kept (``--humidity``: an inlet humidity sensor, as the
+    units' performance monitoring has; the filter dp and back-pressure are not given)."""
+    bag = from_series(run.inputs, run.measurements, Engine(), mode="grid")
+    bag.extras = {k: v for k, v in bag.extras.items() if k == "humidity"}
+    return bag
 
 
 def _span_day(unit: int, seconds: float, seed: int, args):
@@ -170,7 +180,7 @@ def _span_day_now(unit: int, seconds: float, seed: int, args):
 
     lo, hi = (x * 1e6 for x in args.span_mw)
     plant = VariantPlant(Variant.draw(unit), "mixed", seconds, seed=seed, rate_hz=args.rate,
-                         control_hz=args.control_hz)
+                         control_hz=args.control_hz, instrumented=args.humidity)
     q = plant.profile
     tq = np.maximum(q.t, 0.0)
     rng = np.random.default_rng([seed, 913])
@@ -178,8 +188,7 @@ def _span_day_now(unit: int, seconds: float, seed: int, args):
     if args.ref_design == "span-soak":
         lt, lw = soaked_holds(lt, lw, seconds, np.random.default_rng([seed, 914]))
     plant.profile = replace(q, ngen_set=np.interp(tq, lt, lw))
-    run = plant.run()
-    return from_series(run.inputs, run.measurements, Engine(), mode="grid")
+    return _bag(plant.run())
 
 
 def _reference_days(unit: int, args) -> list:
@@ -290,6 +299,7 @@ def run_unit(unit: int, args) -> dict:
         R, ok = _residuals(b, spec, args)
         triples.append((b, R, ok & (b.ty >= b.ty[0] + SETTLE_S)))
     model = RM.learn_model(triples, refs[0].channels, lags=args.soak_lags,
+                           ambient=args.ambient,
                            source=f"unit {unit}: {args.ref_days} {args.ref_design} days")
     _log(args, unit, "reference", {"reference": model.summary()})
     days = []
@@ -394,6 +404,13 @@ def main() -> None:
     ap.add_argument("--soak-lags", type=float, nargs="*", default=list(RM.SOAK_LAGS_S),
                     help="time constants (s) of the discrepancy's soak features "
                     "L - lag(L) (none: no soak feature)")
+    ap.add_argument("--humidity", action=argparse.BooleanOptionalAction, default=True,
+                    help="the plants record the ambient humidity ratio (an inlet humidity "
+                    "transmitter; other cache keys)")
+    ap.add_argument("--ambient", nargs="*", default=list(RM.AMBIENT_FEATURES),
+                    choices=list(RM.AMBIENT_FEATURES),
+                    help="day-level ambient features of the discrepancy (none: session 6's "
+                    "model)")
     ap.add_argument("--slow-wander", action=argparse.BooleanOptionalAction,
                     default=RM.MonitorConfig.slow_wander,
                     help="the slow within-day wander of z enters the thresholds")

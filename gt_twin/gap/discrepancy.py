@@ -62,6 +62,16 @@ LAMBDAS = tuple(10.0 ** k for k in np.arange(-3.0, 4.01, 0.5))  # x n_blocks
 LOAD_MARGIN = 0.02  # of LOAD_REF_W
 IGV_MARGIN_DEG = 0.5
 T0_MARGIN_K = 1.0
+# Day-level ambient features (opt-in, ``ambient=``; the reference monitor's default): the
+# ambient pressure P0 (input, kPa about 101.325) and the humidity ratio (``bag.extras
+# ["humidity"]`` kg/kg, g/kg about 10), linear terms. A feature enters only when the
+# references span at least AMBIENT_SPAN_MIN of it; the mean prediction does not clamp
+# them (a linear ambient correction, as the performance test codes' correction curves for
+# barometric pressure and humidity, ASME PTC 22-2014 section 5; the unclamped predictive
+# variance grows outside the references' range).
+AMBIENT_FEATURES = ("P0", "humidity")
+AMBIENT_REF = {"P0": (101325.0, 1000.0), "humidity": (0.010, 0.001)}  # (centre, scale) SI
+AMBIENT_SPAN_MIN = {"P0": 300.0, "humidity": 0.001}  # Pa, kg/kg
 EXTRAPOLATION_FLAG = 0.1  # fraction of rows outside coverage that is flagged
 MIN_BLOCKS = 12
 
@@ -98,13 +108,22 @@ def load_lag(tu: np.ndarray, L: np.ndarray, tau: float) -> np.ndarray:
     return y
 
 
-def operating_point(bag: BagData, t: np.ndarray, lags: Sequence[float] = ()
-                    ) -> dict[str, np.ndarray]:
+def has_ambient(bag: BagData, name: str) -> bool:
+    """Whether ``bag`` carries the ambient feature ``name`` (``AMBIENT_FEATURES``)."""
+    if name == "P0":
+        return "P0" in bag.inputs
+    return name in bag.extras
+
+
+def operating_point(bag: BagData, t: np.ndarray, lags: Sequence[float] = (),
+                    ambient: Sequence[str] = ()) -> dict[str, np.ndarray]:
     """Load (fraction of 120 MW), IGV (normalised 0-1 over 57-86 deg), T0 (K) at times t (s),
     from the recorded inputs smoothed over ``INPUT_SMOOTH_S``; also their changes over
     ``DELAYS_S`` (before the bag's start the first value is held) and, per ``lags`` time
     constant tau (s), the soak feature L - lag_tau(L) (the load's first-order lag,
-    :func:`load_lag`, of the recorded load; ``bag.extras[lag_key(tau)]`` when given)."""
+    :func:`load_lag`, of the recorded load; ``bag.extras[lag_key(tau)]`` when given); per
+    ``ambient`` name the smoothed ambient P0 (Pa) or humidity ratio (kg/kg, from
+    ``bag.extras``)."""
     rate = bag.input_rate_hz if math.isfinite(bag.input_rate_hz) else 1.0
     w = max(int(round(INPUT_SMOOTH_S * rate)), 1)
     tu = bag.tu
@@ -120,11 +139,14 @@ def operating_point(bag: BagData, t: np.ndarray, lags: Sequence[float] = ()
         k = lag_key(tau)
         lag = bag.extras[k] if k in bag.extras else load_lag(tu, raw, float(tau))
         out[k] = out["L"] - np.interp(t, tu, lag)
+    for a in ambient:
+        src = bag.input("P0") if a == "P0" else bag.extras[a]
+        out[a] = np.interp(t, tu, _smooth(np.asarray(src, dtype=float), w))
     return out
 
 
-def design(op: dict[str, np.ndarray], use_t0: bool, lags: Sequence[float] = ()
-           ) -> tuple[np.ndarray, list[str]]:
+def design(op: dict[str, np.ndarray], use_t0: bool, lags: Sequence[float] = (),
+           ambient: Sequence[str] = ()) -> tuple[np.ndarray, list[str]]:
     """Feature matrix (N, p) without intercept and the feature names."""
     L, ig = op["L"], op["I"]
     cols = [L, L * L, ig, ig * ig, L * ig]
@@ -138,6 +160,10 @@ def design(op: dict[str, np.ndarray], use_t0: bool, lags: Sequence[float] = ()
     for tau in lags:
         cols.append(op[lag_key(tau)])
         names.append(f"soak{tau:g}s")
+    for a in ambient:
+        c0, sc = AMBIENT_REF[a]
+        cols.append((op[a] - c0) / sc)
+        names.append(a)
     return np.column_stack(cols), names
 
 
@@ -258,14 +284,17 @@ class Discrepancy:
     n_references: int
     notes: list[str] = field(default_factory=list)
     lags: tuple[float, ...] = ()  # s, time constants of the soak features L - lag(L)
+    ambient: tuple[str, ...] = ()  # the ambient features used (``AMBIENT_FEATURES``)
 
     def _z(self, X: np.ndarray, clamp: bool) -> np.ndarray:
-        if clamp:
-            X = np.clip(X, self.lo, self.hi)
+        if clamp:  # the ambient features extrapolate linearly (not clamped)
+            free = np.isin(np.asarray(self.names), list(self.ambient))
+            X = np.where(free, X, np.clip(X, self.lo, self.hi))
         return (X - self.mu) / self.sd
 
     def features(self, bag: BagData, t: np.ndarray) -> np.ndarray:
-        X, _ = design(operating_point(bag, t, self.lags), self.use_t0, self.lags)
+        X, _ = design(operating_point(bag, t, self.lags, self.ambient), self.use_t0,
+                      self.lags, self.ambient)
         return X
 
     def predict(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -321,7 +350,8 @@ class Discrepancy:
 
     def summary(self) -> dict[str, Any]:
         return {"method": "bayesian ridge, held-out calibrated (Kennedy & O'Hagan 2001)",
-                "features": self.names, "uses_T0": self.use_t0, "blocks": self.n_blocks,
+                "features": self.names, "uses_T0": self.use_t0, "ambient": list(self.ambient),
+                "blocks": self.n_blocks,
                 "block_s": BLOCK_S, "references": self.n_references,
                 "validation": ("leave-one-reference-out" if self.n_references >= 2
                                else f"{FOLDS} contiguous time folds"),
@@ -330,24 +360,29 @@ class Discrepancy:
 
 
 def learn(refs: Sequence[tuple[BagData, np.ndarray, np.ndarray]],
-          channels: Sequence[str], lags: Sequence[float] = ()) -> Discrepancy:
+          channels: Sequence[str], lags: Sequence[float] = (),
+          ambient: Sequence[str] = ()) -> Discrepancy:
     """Fit the discrepancy on references: (bag, residuals R (N, C), rows used (bool N));
     ``lags``: time constants (s) of soak features L - lag_tau(L) added to the basis (heat
     soakage of the hot section and exhaust casing, which a first-order lag of the load
-    represents and the 5 / 30 / 180 s load changes do not)."""
+    represents and the 5 / 30 / 180 s load changes do not); ``ambient``: day-level ambient
+    features (``AMBIENT_FEATURES``) to add, each kept only when every reference carries it
+    and they span at least ``AMBIENT_SPAN_MIN`` of it."""
     lags = tuple(float(x) for x in lags)
+    amb = [a for a in ambient if all(has_ambient(b, a) for b, _, _ in refs)]
     Xs, Ys, Ts, G = [], [], [], []
-    ops: dict[str, list[np.ndarray]] = {"L": [], "I": [], "T0": []}
+    keys = ("L", "I", "T0", *amb)
+    ops: dict[str, list[np.ndarray]] = {k: [] for k in keys}
     for g, (bag, R, rows) in enumerate(refs):
         use = rows & np.all(np.isfinite(R), axis=1)
         t = bag.ty[use]
-        op = operating_point(bag, t, lags)
-        Xf, _ = design(op, True, lags)
-        Xb, tb = block_means(t, np.column_stack([Xf, R[use], op["L"], op["I"], op["T0"]]))
+        op = operating_point(bag, t, lags, amb)
+        Xf, _ = design(op, True, lags, amb)
+        Xb, tb = block_means(t, np.column_stack([Xf, R[use], *(op[k] for k in keys)]))
         p = Xf.shape[1]
         Xs.append(Xb[:, :p])
         Ys.append(Xb[:, p:p + len(channels)])
-        for j, k in enumerate(("L", "I", "T0")):
+        for j, k in enumerate(keys):
             ops[k].append(Xb[:, p + len(channels) + j])
         Ts.append(tb + 1e7 * g)
         G.append(np.full(tb.size, g))
@@ -361,15 +396,26 @@ def learn(refs: Sequence[tuple[BagData, np.ndarray, np.ndarray]],
     ranges = {k: (float(np.min(np.concatenate(v))), float(np.max(np.concatenate(v))))
               for k, v in ops.items()}
     use_t0 = ranges["T0"][1] - ranges["T0"][0] >= T0_SPAN_MIN_K
-    _, names = design({k: np.zeros(1) for k in ["L", "I", "T0"]
+    _, names = design({k: np.zeros(1) for k in ["L", "I", "T0", *amb]
                        + [f"d{a}{d:g}" for d in DELAYS_S for a in "LI"]
-                       + [lag_key(x) for x in lags]}, True, lags)
-    if not use_t0:
-        k = names.index("T0")
-        X = np.delete(X, k, axis=1)
-        names = names[:k] + names[k + 1:]
+                       + [lag_key(x) for x in lags]}, True, lags, amb)
     notes = [] if use_t0 else [f"T0 not a feature: the references span only "
                                f"{ranges['T0'][1] - ranges['T0'][0]:.1f} K"]
+    drop = [] if use_t0 else ["T0"]
+    for a in list(amb):
+        span = ranges[a][1] - ranges[a][0]
+        if span < AMBIENT_SPAN_MIN[a]:
+            drop.append(a)
+            amb.remove(a)
+            notes.append(f"{a} not a feature: the references span only {span:.4g} "
+                         f"(need {AMBIENT_SPAN_MIN[a]:g} SI)")
+    for name in drop:
+        k = names.index(name)
+        X = np.delete(X, k, axis=1)
+        names = names[:k] + names[k + 1:]
+    for a in ambient:
+        if a not in ranges:
+            notes.append(f"{a} not a feature: not carried by every reference")
     mu, sd = X.mean(axis=0), X.std(axis=0)
     flat = sd < 1e-9
     sd = np.where(flat, 1.0, sd)  # a constant feature: standardised to 0, no effect
@@ -379,4 +425,4 @@ def learn(refs: Sequence[tuple[BagData, np.ndarray, np.ndarray]],
     return Discrepancy(channels=tuple(channels), names=names, use_t0=use_t0, mu=mu, sd=sd,
                        lo=X.min(axis=0), hi=X.max(axis=0), models=models, ranges=ranges,
                        n_blocks=int(X.shape[0]), n_references=len(refs), notes=notes,
-                       lags=lags)
+                       lags=lags, ambient=tuple(amb))

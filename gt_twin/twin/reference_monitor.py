@@ -55,6 +55,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import warnings
 from collections import deque
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
@@ -75,6 +76,10 @@ CUSUM_K_OFFSETS = 4.0  # CUSUM reference value at least this many day-to-day off
 # s, time constants of the discrepancy's soak features L - lag_tau(L) (heat soakage of the
 # hot section / exhaust casing, docs/monitoring.md "Heat soakage"); () = none
 SOAK_LAGS_S: tuple[float, ...] = ()
+# day-level ambient features of the discrepancy (P0, humidity ratio): used when every
+# reference carries them and spans enough of them (DM.AMBIENT_SPAN_MIN; session 7: unit 4's
+# P7 day offsets follow the day's humidity and P0, docs/monitoring.md)
+AMBIENT_FEATURES: tuple[str, ...] = DM.AMBIENT_FEATURES
 SLOW_WINDOW_S = 600.0  # s, window of the slow within-day wander of z (>> the EWMA memory)
 # engineering units of an alarm's size: (unit, factor on residual x measured value SI)
 LOAD_REF_W_MW = DM.LOAD_REF_W / 1e6  # MW per unit of the load features
@@ -427,8 +432,9 @@ def block_features(bag: BagData, t: np.ndarray, R: np.ndarray, disc: DM.Discrepa
     ``disc`` None all features (T0 included) are returned, as :func:`DM.learn` makes them.
     """
     lags = () if disc is None else disc.lags
-    X, _ = DM.design(DM.operating_point(bag, t, lags), True if disc is None else disc.use_t0,
-                     lags)
+    amb = () if disc is None else disc.ambient
+    X, _ = DM.design(DM.operating_point(bag, t, lags, amb),
+                     True if disc is None else disc.use_t0, lags, amb)
     Xb, tb = DM.block_means(t, np.column_stack([X, R]))
     p = X.shape[1]
     return Xb[:, :p], Xb[:, p:], tb
@@ -479,13 +485,17 @@ def slow_wander(z: np.ndarray, tb: np.ndarray, window_s: float = SLOW_WINDOW_S
 
 def learn_model(refs: Sequence[tuple[BagData, np.ndarray, np.ndarray]],
                 channels: Sequence[str], source: str = "",
-                lags: Sequence[float] | None = None) -> ReferenceModel:
+                lags: Sequence[float] | None = None,
+                ambient: Sequence[str] | None = None) -> ReferenceModel:
     """Learn the reference from healthy (bag, residuals R (N, C), rows used) triples;
-    ``lags``: the discrepancy's soak time constants (s; None: ``SOAK_LAGS_S``).
+    ``lags``: the discrepancy's soak time constants (s; None: ``SOAK_LAGS_S``); ``ambient``:
+    its day-level ambient features (None: ``AMBIENT_FEATURES``; each kept only when the
+    references carry and span it, :func:`DM.learn`).
 
     Raises ValueError (one line) when the reference is too short."""
     lags = SOAK_LAGS_S if lags is None else tuple(float(x) for x in lags)
-    disc = DM.learn(refs, channels, lags)
+    ambient = AMBIENT_FEATURES if ambient is None else tuple(ambient)
+    disc = DM.learn(refs, channels, lags, ambient)
 
     def u_of(d: DM.Discrepancy, ref: tuple[BagData, np.ndarray, np.ndarray]
              ) -> tuple[np.ndarray, np.ndarray]:
@@ -531,7 +541,8 @@ def learn_model(refs: Sequence[tuple[BagData, np.ndarray, np.ndarray]],
     if len(parts) >= 2:
         for g in range(len(parts)):
             try:
-                d = DM.learn([r for i, r in enumerate(parts) if i != g], channels, lags)
+                d = DM.learn([r for i, r in enumerate(parts) if i != g], channels, lags,
+                             disc.ambient)
             except ValueError:
                 continue
             u, tb = u_of(d, parts[g])
@@ -796,7 +807,8 @@ class ChannelView:
 class ReferenceMonitor:
     """Streaming reference-based detectors of one twin (see the module docstring).
 
-    Feed :meth:`add_input` (stamp, T0 K, Ngen W, IGV rad) for every valid input sample and
+    Feed :meth:`add_input` (stamp, T0 K, Ngen W, IGV rad; P0 Pa and humidity kg/kg when the
+    plant gives them: the reference's ambient features) for every valid input sample and
     :meth:`add_residual` (stamp, {channel: residual}, {channel: measured SI}) for every
     answered measurement outside settling; read ``views`` (per channel), ``unit_level``,
     ``alarms``. :meth:`relearn` takes the last ``relearn_s`` as the new reference.
@@ -819,7 +831,7 @@ class ReferenceMonitor:
         self._taus = tuple(sorted(set(SOAK_LAGS_S) | set(
             model.discrepancy.lags if model is not None else ())))
         self._lag = np.zeros(len(self._taus))
-        self._inputs: deque[tuple[float, ...]] = deque()  # t, T0, Ngen, IGV, lags
+        self._inputs: deque[tuple[float, ...]] = deque()  # t, T0, Ngen, IGV, P0, hum, lags
         self._rows: deque[tuple[float, np.ndarray, np.ndarray]] = deque()  # t, r, measured
         self._keep_s = keep
         self._block: list[tuple[float, np.ndarray, np.ndarray]] = []
@@ -865,8 +877,10 @@ class ReferenceMonitor:
         return t - (self._t0 if self._t0 is not None else t)
 
     # -------------------------------------------------------------- feeding
-    def add_input(self, stamp_ns: int, T0: float, ngen: float, igv: float) -> None:
-        """One valid input sample (SI: K, W, rad)."""
+    def add_input(self, stamp_ns: int, T0: float, ngen: float, igv: float,
+                  p0: float = math.nan, humidity: float = math.nan) -> None:
+        """One valid input sample (SI: K, W, rad; ambient P0 Pa and humidity ratio kg/kg,
+        NaN when the plant does not give them)."""
         t = stamp_ns / 1e9
         if not (math.isfinite(T0) and math.isfinite(ngen) and math.isfinite(igv)):
             return
@@ -882,7 +896,8 @@ class ReferenceMonitor:
             else:
                 a = np.exp(-(t - self._inputs[-1][0]) / np.asarray(self._taus))
                 self._lag = a * self._lag + (1.0 - a) * x
-        self._inputs.append((t, T0, ngen, igv, *self._lag.tolist()))
+        self._inputs.append((t, T0, ngen, igv, float(p0), float(humidity),
+                             *self._lag.tolist()))
         while self._inputs and self._inputs[0][0] < t - self._keep_s:
             self._inputs.popleft()
         self._flush()
@@ -947,8 +962,11 @@ class ReferenceMonitor:
         else:
             A = np.array(self._inputs)
         U = np.zeros((A.shape[0], 5))
-        U[:, 0], U[:, 3], U[:, 4] = A[:, 1], A[:, 2], A[:, 3]  # island order T0 P0 Wf Ngen IGV
-        extras = {DM.lag_key(tau): A[:, 4 + i] for i, tau in enumerate(self._taus)}
+        U[:, 0], U[:, 1] = A[:, 1], A[:, 4]  # island order T0 P0 Wf Ngen IGV
+        U[:, 3], U[:, 4] = A[:, 2], A[:, 3]
+        extras = {DM.lag_key(tau): A[:, 6 + i] for i, tau in enumerate(self._taus)}
+        if np.isfinite(A[:, 5]).any():
+            extras["humidity"] = A[:, 5]
         return BagData(tu=A[:, 0], U=U, ty=A[:, 0], Y=np.zeros((A.shape[0], 5)),
                        mode="island", extras=extras)
 
@@ -968,14 +986,26 @@ class ReferenceMonitor:
         assert self.det is not None
         bag = self._input_bag(float(t[0]) - HISTORY_S)
         disc = self.model.discrepancy
-        op = DM.operating_point(bag, t, disc.lags)
-        X, _ = DM.design(op, disc.use_t0, disc.lags)
-        with np.errstate(invalid="ignore"):
+        missing = [a for a in disc.ambient if not DM.has_ambient(bag, a)]
+        if missing:  # the reference uses an ambient input this plant stream lacks: hold
+            self.held = (f"held: no {', '.join(missing)} input (the reference's "
+                         "discrepancy uses it)")
+            self.held_blocks += 1
+            self._u_prev = None
+            return
+        op = DM.operating_point(bag, t, disc.lags, disc.ambient)
+        X, _ = DM.design(op, disc.use_t0, disc.lags, disc.ambient)
+        with np.errstate(invalid="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # an all-NaN column: held below
             x = np.nanmean(X, axis=0)[None, :]
             y = np.nanmean(R, axis=0)[None, :]
             ymeas = np.nanmean(Ym, axis=0)
             t0 = float(np.nanmean(op["T0"]))
         held, why = self.model.gate(x, np.array([t0]), self.cfg)
+        if not held[0] and not np.all(np.isfinite(x)):
+            held[0] = True
+            why[0] = ("held: " + ", ".join(n for n, v in zip(disc.names, x[0], strict=True)
+                                            if not math.isfinite(v)) + " not finite")
         self.held = why[0] if held[0] else ""
         if held[0]:  # outside the reference's coverage: frozen, AR(1) memory restarts
             self.held_blocks += 1

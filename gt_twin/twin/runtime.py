@@ -296,7 +296,8 @@ class TwinRuntime:
         self._extra_in = extra
         if self.monitor is not None:  # the operating point of the reference detectors
             self.monitor.add_input(stamp_ns, u["T0"], u.get("Ngen", extra.get("Ngen", math.nan)),
-                                   u["IGV"])
+                                   u["IGV"], u.get("P0", math.nan),
+                                   extra.get("humidity", math.nan))
         if self.grid:  # the measured generator power of this sample (W)
             self.ngen.add(stamp_ns, extra.get("Ngen", math.nan))
         return u
