@@ -490,3 +490,84 @@ def test_slow_wander_enters_the_thresholds_as_a_further_offset() -> None:
         want = RM.thresholds(RM.MonitorConfig(), 2, float(np.hypot(bound[j], slow[j])))
         assert on.thr_ch[j].ewma == want.ewma
         assert on.thr_ch[j].ewma[0] > no.thr_ch[j].ewma[0]
+
+
+P0_GAIN, HUM_GAIN = 1.5e-6, -0.1  # P7 residual per Pa of P0 and per kg/kg of humidity
+AMB_DAYS = ((100.0e3, 0.0127), (101.7e3, 0.0156), (100.0e3, 0.0134), (101.3e3, 0.0213))
+
+
+def _ambient_bag(seed: int, p0: float, hum: float, hours: float = 3.0
+                 ) -> tuple[BagData, np.ndarray]:
+    """The synthetic series on a day of ambient pressure ``p0`` (Pa, drifting 50 Pa/h) and
+    humidity ratio ``hum`` (kg/kg, +-0.5 g/kg over 2 h, in ``extras``), with a P7 residual
+    of P0_GAIN (P0 - 101325) + HUM_GAIN (hum - 0.010) on top (the day offset of session 7's
+    unit 4; sizes of the order measured there in block sd)."""
+    bag, R = synth(seed, hours)
+    t = bag.tu
+    P0 = p0 + 50.0 * t / 3600.0
+    w = hum + 5e-4 * np.sin(2 * math.pi * t / 7200.0)
+    bag.U[:, 1] = P0
+    bag.extras = {"humidity": w}
+    R[:, 3] += P0_GAIN * (P0 - 101325.0) + HUM_GAIN * (w - 0.010)
+    return bag, R
+
+
+def test_ambient_features_carry_a_day_offset_that_follows_p0_and_humidity() -> None:
+    """Four reference days of different P0 and humidity, a test day drier and at higher P0
+    than any of them (103 kPa, 8 g/kg: outside their range, as unit 4's dry days): without
+    the ambient features the test day's P7 z has a large mean (the day offset), with them
+    (linear, not clamped) it is near 0; the streaming monitor, given P0 and humidity, gives
+    the batch z; without a humidity input it holds and says why."""
+    refs = [(b, R, b.ty >= 60.0) for b, R in
+            (_ambient_bag(31 + i, p, h) for i, (p, h) in enumerate(AMB_DAYS))]
+    plain = RM.learn_model(refs, CHANNELS, ambient=())
+    amb = RM.learn_model(refs, CHANNELS)
+    assert amb.discrepancy.ambient == ("P0", "humidity")
+    assert amb.discrepancy.names[-2:] == ["P0", "humidity"]
+    bag, R = _ambient_bag(40, 103.0e3, 0.008)
+    rows = bag.ty >= 60.0
+    zm = {}
+    for name, m in (("plain", plain), ("ambient", amb)):
+        X, Y, tb = RM.block_features(bag, bag.ty[rows], R[rows], m.discrepancy)
+        zm[name] = RM.run_blocks(m, X, Y, tb, RM.MonitorConfig(gate=False))["z"].mean(axis=0)
+    # measured mean P7 z: 1.60 without, 0.07 with the ambient features (3 h days)
+    assert zm["plain"][3] > 1.0, zm
+    assert abs(zm["ambient"][3]) < 0.4, zm
+    # the ambient features' LOO offset sd is the held-out days' residual offset: small
+    assert amb.offset_sd[3] < 0.5 * plain.offset_sd[3], (amb.offset_sd, plain.offset_sd)
+    # streaming, P0 and humidity given: the batch z (gate on: the test day is in its load
+    # range; ambient T0 is the same)
+    mon = RM.ReferenceMonitor(CHANNELS, amb)
+    mon.set_origin(0)
+    short = bag.ty <= 3600.0
+    X, Y, tb = RM.block_features(bag, bag.ty[rows & short], R[rows & short], amb.discrepancy)
+    out = RM.run_blocks(amb, X, Y, tb, RM.MonitorConfig())
+    for k in np.flatnonzero(short):
+        ns = int(round(bag.tu[k] * 1e9))
+        mon.add_input(ns, bag.U[k, 0], bag.U[k, 3], bag.U[k, 4], bag.U[k, 1],
+                      bag.extras["humidity"][k])
+        if bag.ty[k] >= 60.0:
+            mon.add_residual(ns, dict(zip(CHANNELS, R[k].tolist(), strict=True)),
+                             dict(zip(CHANNELS, bag.Y[k].tolist(), strict=True)))
+    assert mon.blocks == tb.size - 1
+    np.testing.assert_allclose(mon.z, out["z"][mon.blocks - 1], atol=1e-6)
+    # the same stream without the humidity input: held, one line naming it
+    bare = RM.ReferenceMonitor(CHANNELS, amb)
+    for k in np.flatnonzero(bag.ty <= 600.0):
+        ns = int(round(bag.tu[k] * 1e9))
+        bare.add_input(ns, bag.U[k, 0], bag.U[k, 3], bag.U[k, 4], bag.U[k, 1])
+        if bag.ty[k] >= 60.0:
+            bare.add_residual(ns, dict(zip(CHANNELS, R[k].tolist(), strict=True)),
+                              dict(zip(CHANNELS, bag.Y[k].tolist(), strict=True)))
+    assert bare.blocks == 0 and bare.held_blocks > 50
+    assert bare.held == "held: no humidity input (the reference's discrepancy uses it)"
+
+
+def test_ambient_features_left_out_when_the_references_do_not_span_them() -> None:
+    """A constant P0 and no humidity channel (the synthetic references of the other tests):
+    no ambient feature, each named in the notes."""
+    d = _model().discrepancy
+    assert d.ambient == ()
+    assert "P0" not in d.names and "humidity" not in d.names
+    assert any(n.startswith("P0 not a feature") for n in d.notes)
+    assert any(n.startswith("humidity not a feature") for n in d.notes)
