@@ -299,7 +299,7 @@ def run_unit(unit: int, args) -> dict:
         R, ok = _residuals(b, spec, args)
         triples.append((b, R, ok & (b.ty >= b.ty[0] + SETTLE_S)))
     model = RM.learn_model(triples, refs[0].channels, lags=args.soak_lags,
-                           ambient=args.ambient,
+                           ambient=args.ambient, ambient_offset=args.ambient_offset,
                            source=f"unit {unit}: {args.ref_days} {args.ref_design} days")
     _log(args, unit, "reference", {"reference": model.summary()})
     days = []
@@ -411,6 +411,9 @@ def main() -> None:
                     choices=list(RM.AMBIENT_FEATURES),
                     help="day-level ambient features of the discrepancy (none: session 6's "
                     "model)")
+    ap.add_argument("--ambient-offset", choices=("max", "fit"), default="max",
+                    help="day-offset sd with ambient features: the larger of the "
+                    "leave-one-out offsets with and without them (max) or with them (fit)")
     ap.add_argument("--slow-wander", action=argparse.BooleanOptionalAction,
                     default=RM.MonitorConfig.slow_wander,
                     help="the slow within-day wander of z enters the thresholds")

@@ -372,6 +372,9 @@ class ReferenceModel:
     # white 1 / n; leave-one-out) and the number of windows it was estimated from
     slow_sd: np.ndarray | None = None
     slow_windows: int = 0
+    # (C,) the leave-one-out offset sd of the model with its ambient features (offset_sd
+    # is the larger of it and the ambient-free model's, :func:`learn_model`); None without
+    offset_sd_ambient: np.ndarray | None = None
 
     def standardise(self, X: np.ndarray, Y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Block features X (K, p) and residual block means Y (K, C) -> (u, e)."""
@@ -421,6 +424,9 @@ class ReferenceModel:
                 "slow_sd": (dict(zip(self.channels, np.round(self.slow_sd, 3).tolist(),
                                      strict=True)) if self.slow_sd is not None else None),
                 "slow_windows": self.slow_windows,
+                "offset_sd_with_ambient_features": (
+                    dict(zip(self.channels, np.round(self.offset_sd_ambient, 3).tolist(),
+                             strict=True)) if self.offset_sd_ambient is not None else None),
                 "discrepancy": self.discrepancy.summary()}
 
 
@@ -486,13 +492,20 @@ def slow_wander(z: np.ndarray, tb: np.ndarray, window_s: float = SLOW_WINDOW_S
 def learn_model(refs: Sequence[tuple[BagData, np.ndarray, np.ndarray]],
                 channels: Sequence[str], source: str = "",
                 lags: Sequence[float] | None = None,
-                ambient: Sequence[str] | None = None) -> ReferenceModel:
+                ambient: Sequence[str] | None = None,
+                ambient_offset: str = "max") -> ReferenceModel:
     """Learn the reference from healthy (bag, residuals R (N, C), rows used) triples;
     ``lags``: the discrepancy's soak time constants (s; None: ``SOAK_LAGS_S``); ``ambient``:
     its day-level ambient features (None: ``AMBIENT_FEATURES``; each kept only when the
-    references carry and span it, :func:`DM.learn`).
+    references carry and span it, :func:`DM.learn`). With ambient features the day-to-day
+    offset sd is, per channel, the larger of the leave-one-out offsets' RMS with and without
+    them (``ambient_offset`` "max"; "fit": with them only): the features move the mean, but
+    leave-one-out between reference days of one program cannot see the day offsets that
+    are not ambient (session 7, docs/monitoring.md).
 
     Raises ValueError (one line) when the reference is too short."""
+    if ambient_offset not in ("max", "fit"):
+        raise ValueError(f"ambient_offset {ambient_offset!r}: use 'max' or 'fit'")
     lags = SOAK_LAGS_S if lags is None else tuple(float(x) for x in lags)
     ambient = AMBIENT_FEATURES if ambient is None else tuple(ambient)
     disc = DM.learn(refs, channels, lags, ambient)
@@ -553,10 +566,24 @@ def learn_model(refs: Sequence[tuple[BagData, np.ndarray, np.ndarray]],
             slow_n += n.size
     offset_sd = np.sqrt(np.mean(np.square(offs), axis=0)) if offs else np.zeros(len(channels))
     slow_sd = np.sqrt(np.maximum(slow_acc / max(slow_n, 1), 0.0))
+    offset_fit = None
+    if disc.ambient and len(parts) >= 2:
+        offset_fit = offset_sd
+        if ambient_offset == "max":
+            free = []
+            for g in range(len(parts)):
+                try:
+                    d = DM.learn([r for i, r in enumerate(parts) if i != g], channels, lags)
+                except ValueError:
+                    continue
+                u, tb = u_of(d, parts[g])
+                free.append(np.mean(_ar1_z(u, tb, phi), axis=0))
+            if free:
+                offset_sd = np.maximum(offset_fit, np.sqrt(np.mean(np.square(free), axis=0)))
     return ReferenceModel(channels=tuple(channels), discrepancy=disc, phi=phi, noise_var=nv,
                           corr=C, blocks=int(Z.shape[0]), source=source, z_sd=z_sd,
                           offset_sd=offset_sd, offset_dof=len(offs), slow_sd=slow_sd,
-                          slow_windows=slow_n)
+                          slow_windows=slow_n, offset_sd_ambient=offset_fit)
 
 
 # ------------------------------------------------------------------ detectors on z
