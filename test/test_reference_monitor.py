@@ -516,8 +516,9 @@ def test_ambient_features_carry_a_day_offset_that_follows_p0_and_humidity() -> N
     """Four reference days of different P0 and humidity, a test day drier and at higher P0
     than any of them (103 kPa, 8 g/kg: outside their range, as unit 4's dry days): without
     the ambient features the test day's P7 z has a large mean (the day offset), with them
-    (linear, not clamped) it is near 0; the streaming monitor, given P0 and humidity, gives
-    the batch z; without a humidity input it holds and says why."""
+    (linear, not clamped) it is near 0; the day-offset sd is the larger of the two models'
+    leave-one-out RMS; the streaming monitor, given P0 and humidity, gives the batch z;
+    without a humidity input it holds and says why."""
     refs = [(b, R, b.ty >= 60.0) for b, R in
             (_ambient_bag(31 + i, p, h) for i, (p, h) in enumerate(AMB_DAYS))]
     plain = RM.learn_model(refs, CHANNELS, ambient=())
@@ -533,20 +534,27 @@ def test_ambient_features_carry_a_day_offset_that_follows_p0_and_humidity() -> N
     # measured mean P7 z: 1.60 without, 0.07 with the ambient features (3 h days)
     assert zm["plain"][3] > 1.0, zm
     assert abs(zm["ambient"][3]) < 0.4, zm
-    # the leave-one-day-out P7 offset sd: measured 0.23 with, 0.46 without the features
-    assert amb.offset_sd[3] < 0.7 * plain.offset_sd[3], (amb.offset_sd, plain.offset_sd)
+    # the leave-one-day-out P7 offset sd: measured 0.23 with, 0.46 without the features;
+    # the thresholds take the larger (ambient_offset "max"), "fit" the features' own
+    fit = amb.offset_sd_ambient
+    assert fit is not None and fit[3] < 0.7 * plain.offset_sd[3], (fit, plain.offset_sd)
+    assert np.all(amb.offset_sd >= fit)
+    assert amb.offset_sd[3] == pytest.approx(plain.offset_sd[3], rel=0.2)
+    assert plain.offset_sd_ambient is None
+    own = RM.learn_model(refs, CHANNELS, ambient_offset="fit")
+    np.testing.assert_allclose(own.offset_sd, fit)
     # streaming, P0 and humidity given: the batch z (gate on: the test day is in its load
     # range; ambient T0 is the same)
     mon = RM.ReferenceMonitor(CHANNELS, amb)
     mon.set_origin(0)
-    short = bag.ty <= 3600.0
+    short = bag.ty < 3600.0  # the first hour's residuals (inputs a little beyond)
     X, Y, tb = RM.block_features(bag, bag.ty[rows & short], R[rows & short], amb.discrepancy)
     out = RM.run_blocks(amb, X, Y, tb, RM.MonitorConfig())
-    for k in np.flatnonzero(short):
+    for k in np.flatnonzero(bag.tu <= 3700.0):
         ns = int(round(bag.tu[k] * 1e9))
         mon.add_input(ns, bag.U[k, 0], bag.U[k, 3], bag.U[k, 4], bag.U[k, 1],
                       bag.extras["humidity"][k])
-        if bag.ty[k] >= 60.0:
+        if 60.0 <= bag.ty[k] < 3600.0:
             mon.add_residual(ns, dict(zip(CHANNELS, R[k].tolist(), strict=True)),
                              dict(zip(CHANNELS, bag.Y[k].tolist(), strict=True)))
     assert mon.blocks == tb.size - 1
