@@ -551,35 +551,33 @@ def learn_model(refs: Sequence[tuple[BagData, np.ndarray, np.ndarray]],
         t = bag.ty
         mid = 0.5 * (t[rows].min() + t[rows].max()) if rows.any() else 0.0
         parts = [(bag, R, rows & (t < mid)), (bag, R, rows & (t >= mid))]
-    if len(parts) >= 2:
-        for g in range(len(parts)):
+
+    def held_out(amb: Sequence[str]) -> list[tuple[np.ndarray, np.ndarray]]:
+        """(z, block stamps) of each part under a model of the other parts."""
+        out = []
+        for g in range(len(parts) if len(parts) >= 2 else 0):
             try:
-                d = DM.learn([r for i, r in enumerate(parts) if i != g], channels, lags,
-                             disc.ambient)
+                d = DM.learn([r for i, r in enumerate(parts) if i != g], channels, lags, amb)
             except ValueError:
                 continue
             u, tb = u_of(d, parts[g])
-            zh = _ar1_z(u, tb, phi)
-            offs.append(np.mean(zh, axis=0))
-            a, n = slow_wander(zh, tb)
-            slow_acc += a
-            slow_n += n.size
+            out.append((_ar1_z(u, tb, phi), tb))
+        return out
+
+    for zh, tb in held_out(disc.ambient):
+        offs.append(np.mean(zh, axis=0))
+        a, n = slow_wander(zh, tb)
+        slow_acc += a
+        slow_n += n.size
     offset_sd = np.sqrt(np.mean(np.square(offs), axis=0)) if offs else np.zeros(len(channels))
     slow_sd = np.sqrt(np.maximum(slow_acc / max(slow_n, 1), 0.0))
     offset_fit = None
     if disc.ambient and len(parts) >= 2:
         offset_fit = offset_sd
-        if ambient_offset == "max":
-            free = []
-            for g in range(len(parts)):
-                try:
-                    d = DM.learn([r for i, r in enumerate(parts) if i != g], channels, lags)
-                except ValueError:
-                    continue
-                u, tb = u_of(d, parts[g])
-                free.append(np.mean(_ar1_z(u, tb, phi), axis=0))
-            if free:
-                offset_sd = np.maximum(offset_fit, np.sqrt(np.mean(np.square(free), axis=0)))
+        free = [np.mean(zh, axis=0) for zh, _ in held_out(())] if ambient_offset == "max" \
+            else []
+        if free:
+            offset_sd = np.maximum(offset_fit, np.sqrt(np.mean(np.square(free), axis=0)))
     return ReferenceModel(channels=tuple(channels), discrepancy=disc, phi=phi, noise_var=nv,
                           corr=C, blocks=int(Z.shape[0]), source=source, z_sd=z_sd,
                           offset_sd=offset_sd, offset_dof=len(offs), slow_sd=slow_sd,
