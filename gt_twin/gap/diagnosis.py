@@ -52,6 +52,7 @@ from gt_twin.gap.noise import (
 from gt_twin.gap.scoring import (
     DBIC_MIN,
     Score,
+    block_mean_square,
     noise_tests,
     score,
     significant,
@@ -436,9 +437,8 @@ def level_sd(disc: DM.Discrepancy, noise: Any, rows: np.ndarray) -> dict[str, An
         for Wn in noise.null:
             x = Wn[idx, j]
             x = x[np.isfinite(x)]
-            nb = x.size // B
-            if nb:
-                bm.append(float(np.mean(x[:nb * B].reshape(nb, B).mean(axis=1) ** 2)))
+            if x.size >= B:
+                bm.append(block_mean_square(x, B))
         own = float(np.mean(bm)) if bm else 0.0
         extra = math.sqrt(max(m.fit.s2 - own, 0.0))
         out["channels"][c] = {"block_scatter": math.sqrt(m.fit.s2),

@@ -220,7 +220,7 @@ class NoiseTest:
         return bool(self.failures(alpha))
 
 
-def _block_ms(x: np.ndarray, B: int) -> float:
+def block_mean_square(x: np.ndarray, B: int) -> float:
     """Mean square of the means of consecutive blocks of B samples of x (NaN as 0)."""
     x = np.where(np.isfinite(x), x, 0.0)
     nb = x.size // B
@@ -250,8 +250,8 @@ def noise_tests(t: np.ndarray, R: np.ndarray, noise: NoiseModel, rows: np.ndarra
         q = float(np.sum(blocks ** 2) / B)
         s = noise.total[c]
         size = max(abs(b[0]), abs(b[1]) * span / 7200.0) / s
-        own = [_block_ms(W[rows, k], B) for W in noise.null]
-        bsize = (math.sqrt(max(_block_ms(r[rows], B) - float(np.mean(own)), 0.0)) / s
+        own = [block_mean_square(W[rows, k], B) for W in noise.null]
+        bsize = (math.sqrt(max(block_mean_square(r[rows], B) - float(np.mean(own)), 0.0)) / s
                  if own else None)
         out[c] = NoiseTest(
             channel=c, bias=float(b[0]), bias_se=float(se[0]), trend_per_h=float(b[1]),
