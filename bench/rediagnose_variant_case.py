@@ -32,9 +32,18 @@ def main(argv: list[str]) -> int:
     if len(argv) < 3:
         print(__doc__.strip().splitlines()[2].strip(), file=sys.stderr)
         return 2
-    out, seed = Path(argv[0]), int(argv[1])
-    cases = [int(x) for x in argv[2].split(",")]
+    try:
+        out, seed = Path(argv[0]), int(argv[1])
+        cases = [int(x) for x in argv[2].split(",")]
+    except ValueError as exc:
+        print(f"rediagnose_variant_case: SEED and CASES are integers ({exc})", file=sys.stderr)
+        return 2
     classes = tuple(argv[3].split(",")) if len(argv) > 3 else B.VARIANT_CLASSES
+    unknown = [c for c in classes if c not in B.VARIANT_CLASSES]
+    if unknown:
+        print(f"rediagnose_variant_case: unknown classes {', '.join(unknown)} (have "
+              f"{', '.join(B.VARIANT_CLASSES)})", file=sys.stderr)
+        return 2
     out.mkdir(parents=True, exist_ok=True)
     for k in cases:
         cs = B.variant_case(seed, k, 300.0, 10.0, classes, 900.0, "span")
