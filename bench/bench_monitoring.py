@@ -60,6 +60,7 @@ from gt_twin.gap.data import from_series  # noqa: E402
 from gt_twin.gap.twin import TwinSpec, at_measurements, run_twin, widened  # noqa: E402
 from gt_twin.model.correction import CorrectionFactors  # noqa: E402
 from gt_twin.model.engine import Engine  # noqa: E402
+from gt_twin.twin import detectors as DET  # noqa: E402
 from gt_twin.twin import reference_monitor as RM  # noqa: E402
 from gt_twin.variant import EFFECTS, Variant, VariantPlant, make_effect  # noqa: E402
 from gt_twin.variant.profiles import make_profile  # noqa: E402
@@ -287,7 +288,7 @@ def _log(args, unit: int, kind: str, row: dict) -> None:
 def run_unit(unit: int, args) -> dict:
     wall0 = time.perf_counter()
     eng = Engine()
-    cfg = RM.MonitorConfig(gate=not args.no_gate, offset_confidence=args.offset_confidence,
+    cfg = DET.MonitorConfig(gate=not args.no_gate, offset_confidence=args.offset_confidence,
                            arl_warn_days=args.arl_warn_days,
                            arl_error_days=args.arl_error_days,
                            slow_wander=args.slow_wander)
@@ -396,11 +397,11 @@ def main() -> None:
     ap.add_argument("--span-mw", type=float, nargs=2, default=(50.0, 135.0))
     ap.add_argument("--no-gate", action="store_true", help="detectors never hold")
     ap.add_argument("--offset-confidence", type=float,
-                    default=RM.MonitorConfig.offset_confidence,
+                    default=DET.MonitorConfig.offset_confidence,
                     help="upper confidence level of the day-to-day offset sd (0: estimate)")
-    ap.add_argument("--arl-warn-days", type=float, default=RM.MonitorConfig.arl_warn_days)
+    ap.add_argument("--arl-warn-days", type=float, default=DET.MonitorConfig.arl_warn_days)
     ap.add_argument("--arl-error-days", type=float,
-                    default=RM.MonitorConfig.arl_error_days)
+                    default=DET.MonitorConfig.arl_error_days)
     ap.add_argument("--soak-lags", type=float, nargs="*", default=list(RM.SOAK_LAGS_S),
                     help="time constants (s) of the discrepancy's soak features "
                     "L - lag(L) (none: no soak feature)")
@@ -415,7 +416,7 @@ def main() -> None:
                     help="day-offset sd with ambient features: the larger of the "
                     "leave-one-out offsets with and without them (max) or with them (fit)")
     ap.add_argument("--slow-wander", action=argparse.BooleanOptionalAction,
-                    default=RM.MonitorConfig.slow_wander,
+                    default=DET.MonitorConfig.slow_wander,
                     help="the slow within-day wander of z enters the thresholds")
     ap.add_argument("--effect-units", type=int, default=3)
     ap.add_argument("--effect-hours", type=float, default=3.0)
@@ -483,13 +484,13 @@ def main() -> None:
                                "clean_cases": len(x),
                                "in_alarm_before_start": e.get(f"{m}_in_alarm_before", 0)}
     raises = [r for d in days for r in d.get("raises", [])]
-    cfg = RM.MonitorConfig(arl_warn_days=args.arl_warn_days,
+    cfg = DET.MonitorConfig(arl_warn_days=args.arl_warn_days,
                            arl_error_days=args.arl_error_days)
     out = {"healthy_days": n_days, "units": units, "false_alarms_per_day_per_unit": fa,
            "availability": availability,
            "target": {"arl_warn_days": cfg.arl_warn_days,
                       "arl_error_days": cfg.arl_error_days},
-           "thresholds": RM.thresholds(cfg, 5).as_dict(),
+           "thresholds": DET.thresholds(cfg, 5).as_dict(),
            "detection_delay": delays, "raise_summary": raise_summary(raises, days),
            "raise_cols": RAISE_COLS, "args": vars(args),
            "wall_s": time.perf_counter() - wall0, "per_unit": res}

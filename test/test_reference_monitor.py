@@ -10,6 +10,8 @@ import numpy as np
 import pytest
 
 from gt_twin.gap.data import BagData
+from gt_twin.twin import arl as ARL
+from gt_twin.twin import detectors as DET
 from gt_twin.twin import reference_monitor as RM
 from gt_twin.twin.monitoring import OK, WARN
 
@@ -37,20 +39,20 @@ def test_arl_formulas_match_monte_carlo():
     300 with 4000 runs; 3000 runs here, sd of the mean ~2 %; tolerance 10 %)."""
     rng = np.random.default_rng(5)
     lam, n = 0.05, 3000
-    L = RM.solve_threshold(300, lambda x: RM.ewma_arl(x, lam), 1.0, 8.0)
+    L = ARL.solve_threshold(300, lambda x: ARL.ewma_arl(x, lam), 1.0, 8.0)
     se = math.sqrt(lam / (2 - lam))
 
     def ewma(E, r):
         E = (1 - lam) * (np.zeros(n) if E is None else E) + lam * r.standard_normal(n)
         return E, np.abs(E) > L * se
 
-    H = RM.solve_threshold(300, lambda x: RM.mewma_arl(x, lam, 5), 1.0, 80.0)
+    H = ARL.solve_threshold(300, lambda x: ARL.mewma_arl(x, lam, 5), 1.0, 80.0)
 
     def mewma(E, r):
         E = (1 - lam) * (np.zeros((n, 5)) if E is None else E) + lam * r.standard_normal((n, 5))
         return E, (E ** 2).sum(axis=1) * (2 - lam) / lam > H
 
-    h = RM.solve_threshold(300, lambda x: RM.cusum_arl(x, 0.5), 0.5, 60.0)
+    h = ARL.solve_threshold(300, lambda x: ARL.cusum_arl(x, 0.5), 0.5, 60.0)
 
     def cusum(S, r):
         cp, cm = (np.zeros(n), np.zeros(n)) if S is None else S
@@ -64,13 +66,13 @@ def test_arl_formulas_match_monte_carlo():
 
 
 def test_offset_arl_and_sidak():
-    f = lambda d: RM.ewma_arl(5.0, 0.05, 101, d)  # noqa: E731
-    assert RM.offset_arl(f, 0.0) == pytest.approx(f(0.0))
-    assert RM.offset_arl(f, 0.3) < f(0.0)  # day-to-day offsets shorten the ARL
-    cfg = RM.MonitorConfig()
-    assert RM.thresholds(cfg, 5, 0.3).ewma[0] > RM.thresholds(cfg, 5, 0.0).ewma[0]
+    f = lambda d: ARL.ewma_arl(5.0, 0.05, 101, d)  # noqa: E731
+    assert ARL.offset_arl(f, 0.0) == pytest.approx(f(0.0))
+    assert ARL.offset_arl(f, 0.3) < f(0.0)  # day-to-day offsets shorten the ARL
+    cfg = DET.MonitorConfig()
+    assert DET.thresholds(cfg, 5, 0.3).ewma[0] > DET.thresholds(cfg, 5, 0.0).ewma[0]
     # Sidak: C channels at the per-channel ARL give the unit ARL (geometric run lengths)
-    a = RM.channel_arl(1000.0, 5)
+    a = ARL.channel_arl(1000.0, 5)
     assert 1 - (1 - 1 / a) ** 5 == pytest.approx(1 / 1000.0, rel=1e-9)
 
 
@@ -115,7 +117,7 @@ def test_whitened_residual_of_a_new_healthy_period_is_near_standard_normal():
     bag, R = synth(3)
     rows = bag.ty >= 60.0
     X, Y, tb = RM.block_features(bag, bag.ty[rows], R[rows], model.discrepancy)
-    out = RM.run_blocks(model, X, Y, tb, RM.MonitorConfig())
+    out = RM.run_blocks(model, X, Y, tb, DET.MonitorConfig())
     z = out["z"]
     assert np.all(np.abs(z.mean(axis=0)) < 0.35), z.mean(axis=0)
     assert np.all((z.std(axis=0) > 0.6) & (z.std(axis=0) < 1.4)), z.std(axis=0)
@@ -161,7 +163,7 @@ def _stream_and_batch(model, bag, R, atol: float):
     mon = _stream(model, bag, R)
     rows = bag.ty >= 60.0
     X, Y, tb = RM.block_features(bag, bag.ty[rows], R[rows], model.discrepancy)
-    out = RM.run_blocks(model, X, Y, tb, RM.MonitorConfig())
+    out = RM.run_blocks(model, X, Y, tb, DET.MonitorConfig())
     # the last block waits for inputs 2.5 s beyond it (centred smoothing): one fewer
     assert mon.blocks == tb.size - 1
     np.testing.assert_allclose(mon.z, out["z"][mon.blocks - 1], atol=atol)
@@ -172,15 +174,44 @@ def test_streaming_monitor_equals_the_batch_blocks():
     model = _model()
     bag, R = synth(6, hours=1.0, step=(1, 2400.0, 3e-3))
     mon, out, tb = _stream_and_batch(model, bag, R, atol=1e-9)
-    first_batch = tb[np.flatnonzero(out["ewma"][:, 1] >= WARN)[0]]
+    # the default method: the MEWMA raises, on the channels carrying its signal
+    first_batch = tb[np.flatnonzero(out["mewma_channels"][:, 1] >= WARN)[0]]
     first_stream = next(h["t_s"] for h in mon.alarms.history if h["source"] == "P3")
     # the batch block time is its mean (1 Hz: the 3rd of 5 rows), the stream its last row
     assert first_stream == pytest.approx(first_batch + 2.0, abs=1e-6)
 
 
+def test_mewma_decides_and_names_the_channels_carrying_its_signal():
+    """Default method ``mewma``: a channel is in alarm only while the unit's MEWMA is, at
+    its level, and the stepped channel is the one named; the per-channel EWMA stays
+    reported beside it. With ``method="ewma"`` the channel levels are the EWMA's."""
+    assert DET.MonitorConfig().method == "mewma"
+    model = _model()
+    bag, R = synth(11, hours=2.0, step=(3, 3600.0, 2.5e-3))  # +0.25 % on P7 from 3600 s
+    rows = bag.ty >= 60.0
+    X, Y, tb = RM.block_features(bag, bag.ty[rows], R[rows], model.discrepancy)
+    out = RM.run_blocks(model, X, Y, tb, DET.MonitorConfig())
+    ch, unit = out["mewma_channels"], out["mewma"]
+    assert unit.max() >= WARN and ch[:, 3].max() >= WARN
+    assert np.all(ch <= unit[:, None])  # never above the unit's level
+    assert np.all((ch == OK) | (ch == unit[:, None]))  # named channels carry its level
+    assert ch[tb < 3600.0].max() == OK
+    k = np.flatnonzero(unit >= WARN)[0]
+    assert ch[k, 3] == unit[k] and tb[k] >= 3600.0  # P7 named at the raise
+    mon = _stream(model, bag, R)
+    raised = [h for h in mon.alarms.history if h["event"] == "raised"]
+    assert {h["source"] for h in raised} >= {"unit", "P7"}, raised
+    unit_raise = next(h for h in raised if h["source"] == "unit")
+    assert "P7" in unit_raise["channels"] and "P7" in unit_raise["text"]
+    p7 = next(h for h in raised if h["source"] == "P7")
+    assert p7["method"] == "mewma" and p7["t_s"] >= unit_raise["t_s"]
+    ew = _stream(model, bag, R, DET.MonitorConfig(method="ewma"))
+    assert any(h["source"] == "P7" and h["method"] == "ewma" for h in ew.alarms.history)
+
+
 def test_relearn_is_refused_in_alarm_and_accepted_when_clean():
     model = _model()
-    cfg = RM.MonitorConfig(relearn_s=1200.0)
+    cfg = DET.MonitorConfig(relearn_s=1200.0)
     bag, R = synth(7, hours=1.5, step=(0, 2700.0, 4e-3))
     mon = _stream(model, bag, R, cfg)
     assert mon.alarms.in_alarm()
@@ -196,7 +227,7 @@ def test_relearn_is_refused_in_alarm_and_accepted_when_clean():
 
 
 def test_without_reference_the_monitor_learns_on_its_first_window():
-    cfg = RM.MonitorConfig(learn_s=1800.0)
+    cfg = DET.MonitorConfig(learn_s=1800.0)
     bag, R = synth(9, hours=1.5)
     mon = _stream(None, bag, R, cfg)
     assert not mon.learning and mon.model is not None
@@ -280,7 +311,7 @@ def test_mewma_shifted_arl_matches_monte_carlo():
     measured 0.94 of it at H = 15, 0.65 at H = 32)."""
     lam, n = 0.05, 4000
     H = 15.0
-    chain = RM.mewma_arl_shift(H, lam, 5, 0.5)
+    chain = ARL.mewma_arl_shift(H, lam, 5, 0.5)
     rng = np.random.default_rng(11)
     mu = np.array([0.3, 0.4, 0.0, 0.0, 0.0])  # norm 0.5, not along one axis
 
@@ -291,7 +322,7 @@ def test_mewma_shifted_arl_matches_monte_carlo():
 
     mc = _mc_run_lengths(step, n, rng)
     assert abs(chain / mc - 1) < 0.08, (chain, mc)
-    assert 0.5 < RM.mewma_arl_shift(H, lam, 5, 1e-9) / RM.mewma_arl(H, lam, 5) <= 1.0
+    assert 0.5 < ARL.mewma_arl_shift(H, lam, 5, 1e-9) / ARL.mewma_arl(H, lam, 5) <= 1.0
 
 
 def test_mewma_threshold_over_offsets_holds_the_false_alarm_rate_in_simulation():
@@ -302,11 +333,11 @@ def test_mewma_threshold_over_offsets_holds_the_false_alarm_rate_in_simulation()
     several times more (measured 9.2 x)."""
     lam = 0.05
     sd = np.array([0.3, 0.2, 0.4, 0.1, 0.25])
-    nodes = RM.mewma_offset_nodes(sd, np.eye(5))
-    H = RM.solve_threshold_log(300.0, lambda x: RM.mewma_offset_arl(x, lam, 5, nodes),
-                               RM.solve_threshold(300.0, lambda x: RM.mewma_arl(x, lam, 5),
+    nodes = ARL.mewma_offset_nodes(sd, np.eye(5))
+    H = ARL.solve_threshold_log(300.0, lambda x: ARL.mewma_offset_arl(x, lam, 5, nodes),
+                               ARL.solve_threshold(300.0, lambda x: ARL.mewma_arl(x, lam, 5),
                                                   1.0, 80.0), 200.0)
-    H0 = RM.solve_threshold(300.0, lambda x: RM.mewma_arl(x, lam, 5), 1.0, 80.0)
+    H0 = ARL.solve_threshold(300.0, lambda x: ARL.mewma_arl(x, lam, 5), 1.0, 80.0)
     rng = np.random.default_rng(12)
     days, T = 1500, 3000
     delta = rng.standard_normal((days, 5)) * sd[None, :]
@@ -364,10 +395,10 @@ def test_coverage_gate_holds_outside_the_reference_and_says_why():
     rows = bag.ty >= 60.0
     X, Y, tb = RM.block_features(bag, bag.ty[rows], R[rows], model.discrepancy)
     T0 = RM.block_t0(bag, bag.ty[rows])
-    out = RM.run_blocks(model, X, Y, tb, RM.MonitorConfig(), T0)
+    out = RM.run_blocks(model, X, Y, tb, DET.MonitorConfig(), T0)
     assert out["held"][(tb > 1300) & (tb < 2300)].all()
     assert not out["held"][tb < 1100].any()
-    free = RM.run_blocks(model, X, Y, tb, RM.MonitorConfig(gate=False), T0)
+    free = RM.run_blocks(model, X, Y, tb, DET.MonitorConfig(gate=False), T0)
     assert not free["held"].any() and free["ewma"][(tb >= 1500) & (tb < 2400), 0].max() >= WARN
 
 
@@ -378,11 +409,11 @@ def test_offset_sd_bound_covers_the_true_sd_at_its_confidence() -> None:
     for k, conf in ((2, 0.8), (4, 0.8), (4, 0.5)):
         d = rng.standard_normal((20000, k))
         est = np.sqrt(np.mean(d * d, axis=1))
-        cover = np.mean(RM.offset_sd_bound(est, k, conf) >= 1.0)
+        cover = np.mean(DET.offset_sd_bound(est, k, conf) >= 1.0)
         assert abs(cover - conf) < 0.015, (k, conf, cover)  # MC se 0.003-0.004
     x = np.array([0.2, 0.0])
-    assert np.array_equal(RM.offset_sd_bound(x, 0, 0.8), x)
-    assert np.array_equal(RM.offset_sd_bound(x, 3, 0.0), x)
+    assert np.array_equal(DET.offset_sd_bound(x, 0, 0.8), x)
+    assert np.array_equal(DET.offset_sd_bound(x, 3, 0.0), x)
 
 
 def test_load_lag_is_the_first_order_step_response_and_starts_soaked() -> None:
@@ -479,15 +510,15 @@ def test_slow_wander_enters_the_thresholds_as_a_further_offset() -> None:
     slow = np.array([0.1, 0.2])
     ch = ["a", "b"]
     kw = {"mewma_offsets": False}
-    on = RM.BlockDetectors(ch, np.eye(2), RM.MonitorConfig(slow_wander=True, **kw), off, 4,
+    on = DET.BlockDetectors(ch, np.eye(2), DET.MonitorConfig(slow_wander=True, **kw), off, 4,
                            slow)
-    no = RM.BlockDetectors(ch, np.eye(2), RM.MonitorConfig(slow_wander=False, **kw), off, 4,
+    no = DET.BlockDetectors(ch, np.eye(2), DET.MonitorConfig(slow_wander=False, **kw), off, 4,
                            slow)
     bound = off * math.sqrt(4 / 1.6488)  # chi2_0.2(4) = 1.6488 (tables)
     np.testing.assert_allclose(no.offset_sd_used, bound, rtol=1e-3)
     np.testing.assert_allclose(on.offset_sd_used, np.hypot(bound, slow), rtol=1e-3)
     for j in range(2):
-        want = RM.thresholds(RM.MonitorConfig(), 2, float(np.hypot(bound[j], slow[j])))
+        want = DET.thresholds(DET.MonitorConfig(), 2, float(np.hypot(bound[j], slow[j])))
         assert on.thr_ch[j].ewma == want.ewma
         assert on.thr_ch[j].ewma[0] > no.thr_ch[j].ewma[0]
 
@@ -530,7 +561,7 @@ def test_ambient_features_carry_a_day_offset_that_follows_p0_and_humidity() -> N
     zm = {}
     for name, m in (("plain", plain), ("ambient", amb)):
         X, Y, tb = RM.block_features(bag, bag.ty[rows], R[rows], m.discrepancy)
-        zm[name] = RM.run_blocks(m, X, Y, tb, RM.MonitorConfig(gate=False))["z"].mean(axis=0)
+        zm[name] = RM.run_blocks(m, X, Y, tb, DET.MonitorConfig(gate=False))["z"].mean(axis=0)
     # measured mean P7 z: 1.60 without, 0.07 with the ambient features (3 h days)
     assert zm["plain"][3] > 1.0, zm
     assert abs(zm["ambient"][3]) < 0.4, zm
@@ -549,7 +580,7 @@ def test_ambient_features_carry_a_day_offset_that_follows_p0_and_humidity() -> N
     mon.set_origin(0)
     short = bag.ty < 3600.0  # the first hour's residuals (inputs a little beyond)
     X, Y, tb = RM.block_features(bag, bag.ty[rows & short], R[rows & short], amb.discrepancy)
-    out = RM.run_blocks(amb, X, Y, tb, RM.MonitorConfig())
+    out = RM.run_blocks(amb, X, Y, tb, DET.MonitorConfig())
     for k in np.flatnonzero(bag.tu <= 3700.0):
         ns = int(round(bag.tu[k] * 1e9))
         mon.add_input(ns, bag.U[k, 0], bag.U[k, 3], bag.U[k, 4], bag.U[k, 1],

@@ -26,6 +26,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="healthy reference bag (or the calibration record made from one): "
                         "the detectors judge residuals against it (docs/monitoring.md); 'learn': "
                         "learn the reference on the bag's first 600 s")
+    p.add_argument("--alarm-method", choices=("mewma", "ewma", "cusum"), default="mewma",
+                   help="with --reference: the detector that raises the alarms: mewma "
+                        "(default: the unit's MEWMA, naming the channels that carry it), "
+                        "ewma or cusum (per channel); all three are reported")
     p.add_argument("--out", default="replay_out",
                    help="output folder: <bag>_twin (bag) and <bag>_report.png")
     p.add_argument("--namespace", default=None,
@@ -45,6 +49,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
+    from gt_twin.twin.detectors import MonitorConfig
     from gt_twin.twin.replay import (
         compare_residuals,
         read_plant_messages,
@@ -68,7 +73,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
              f"({args.mode} mode)")
     res = replay(args.bag, model=args.model, correction=args.correction, out=Path(args.out),
                  config=cfg, report=not args.no_report, messages=msgs,
-                 reference=args.reference)
+                 reference=args.reference, monitor=MonitorConfig(method=args.alarm_method))
     out = res.summary()
     lines = [f"replay {args.bag} ({args.mode} mode): {res.samples} input samples, "
              f"{res.measurements} measurements, {out['residuals']} residuals, real-time "

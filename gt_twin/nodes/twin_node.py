@@ -61,6 +61,7 @@ from gt_twin.model.layout import P_INDEX
 from gt_twin.nodes.lifecycle import guard_change_state, lifecycle_state, reported_state
 from gt_twin.security import publishers as sec_pub
 from gt_twin.security import signing as sec
+from gt_twin.twin.detectors import MonitorConfig
 from gt_twin.twin.likely_effect import LikelyEffect
 from gt_twin.twin.monitoring import ERROR, OK, STALE, WARN, DetectorConfig
 from gt_twin.twin.reference_monitor import alarms_message, learn_for_runtime, relearn_request
@@ -263,8 +264,13 @@ class TwinNode(LifecycleNode):
             self._declare_engine_parameters()
             runtime = self._make_runtime()
             if self._p("reference"):
+                method = self._p("reference_method")
+                if method not in ("mewma", "ewma", "cusum"):
+                    raise SystemExit(f"twin_node: reference_method {method!r}: use 'mewma', "
+                                     "'ewma' or 'cusum'")
                 try:
-                    learn_for_runtime(runtime, self._p("reference"))
+                    learn_for_runtime(runtime, self._p("reference"),
+                                      MonitorConfig(method=method))
                 except (GtTwinError, OSError, ValueError) as exc:  # one line, no traceback
                     raise SystemExit(f"twin_node: reference: {exc}") from None
             runtime.warm_up()
@@ -385,6 +391,11 @@ class TwinNode(LifecycleNode):
                                  "calibrator's: its reference window and factors): "
                                  "residuals judged against it "
                                  "(docs/monitoring.md); empty: the detectors learn as before"))
+        dp("reference_method", "mewma", _str(
+            "with a reference: the detector that raises the alarms: 'mewma' (default; the "
+            "unit's MEWMA, naming the channels that carry it: one false-alarm rate for the "
+            "unit), 'ewma' or 'cusum' (per channel); all three are in the status",
+            constraints="mewma | ewma | cusum"))
         dp("stale_timeout", 2.0, _float("s of wall time without a valid input -> STALE",
                                         0.01, 3600.0))
         dp("settle_time", 5.0, _float("s of plant time after a (re)trim or a factor change "

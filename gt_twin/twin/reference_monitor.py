@@ -16,7 +16,9 @@ block residual: the slow propagated input noise and the structure the basis miss
 Montgomery, *Introduction to Statistical Quality Control*, ch. 10, residual charts of an
 AR fit). A block after a pause (settling, a gap) starts the AR(1) memory again.
 
-Detectors on z (all three run; ``method`` picks the one that sets the channel levels):
+Detectors on z (all three run; ``method`` picks the one that sets the channel levels; the
+default ``mewma`` raises a channel only with the unit's MEWMA, on the channels carrying its
+signal — one false-alarm rate for the unit, docs/monitoring.md "Which detector decides"):
 
 - **EWMA** per channel (Roberts 1959): E_k = (1 - lam) E_{k-1} + lam z_k, alarm at
   |E_k| > L sqrt(lam / (2 - lam)); its in-control ARL from the Markov-chain approximation of
@@ -58,21 +60,23 @@ import math
 import warnings
 from collections import deque
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from gt_twin.gap import discrepancy as DM
 from gt_twin.gap.data import BagData
-from gt_twin.twin.monitoring import ERROR, LEVEL_NAMES, OK, WARN
+from gt_twin.twin.alarms import AlarmBook
+from gt_twin.twin.detectors import (
+    BLOCK_S,
+    BlockDetectors,
+    MonitorConfig,
+)
+from gt_twin.twin.monitoring import LEVEL_NAMES, OK, WARN
 
-BLOCK_S = DM.BLOCK_S  # s, block means (the discrepancy model's own block length)
 HISTORY_S = max(DM.DELAYS_S) + 2.0 * DM.INPUT_SMOOTH_S + BLOCK_S  # inputs kept for features
-SECONDS_PER_DAY = 86400.0
-ARL_CAP = 1e13  # blocks; the chains lose precision beyond (~1.5 million years of 5 s)
 PHI_MAX = 0.95
-CUSUM_K_OFFSETS = 4.0  # CUSUM reference value at least this many day-to-day offset sds
 # s, time constants of the discrepancy's soak features L - lag_tau(L) (heat soakage of the
 # hot section / exhaust casing, docs/monitoring.md "Heat soakage"); () = none
 SOAK_LAGS_S: tuple[float, ...] = ()
@@ -90,267 +94,6 @@ ENG_UNITS = {"T3": ("K", 1.0), "T7": ("K", 1.0), "P3": ("kPa", 1e-3), "P7": ("kP
              "Ngen": ("MW", 1e-6), "n": ("rpm", 30.0 / math.pi)}
 
 
-# ------------------------------------------------------------------ ARL formulas
-def _phi(x: np.ndarray) -> np.ndarray:
-    from scipy.special import ndtr
-
-    return ndtr(x)
-
-
-def ewma_arl(L: float, lam: float, m: int = 151, shift: float = 0.0) -> float:
-    """ARL (blocks) of a two-sided EWMA of N(shift, 1) with limit L asymptotic sd
-    (Brook & Evans 1972 Markov chain, ``m`` states; Lucas & Saccucci 1990)."""
-    h = L * math.sqrt(lam / (2.0 - lam))
-    w = 2.0 * h / m
-    c = -h + w * (np.arange(m) + 0.5)
-    lo = (c[None, :] - w / 2 - (1 - lam) * c[:, None]) / lam - shift
-    hi = (c[None, :] + w / 2 - (1 - lam) * c[:, None]) / lam - shift
-    P = _phi(hi) - _phi(lo)
-    with np.errstate(all="ignore"):
-        arl = float(np.linalg.solve(np.eye(m) - P, np.ones(m))[m // 2])
-    return arl if math.isfinite(arl) and 0.0 < arl < ARL_CAP else ARL_CAP
-
-
-def cusum_arl(h: float, k: float, shift: float = 0.0) -> float:
-    """ARL (blocks) of a two-sided CUSUM of N(shift, 1): Siegmund's approximation per side,
-    ARL = (exp(-2 D b) + 2 D b - 1) / (2 D^2), D = +-shift - k, b = h + 1.166."""
-    b = h + 1.166
-
-    def side(d: float) -> float:
-        if abs(d) < 1e-9:
-            return b * b
-        x = -2.0 * d * b
-        return (math.exp(min(x, 700.0)) - x - 1.0) / (2.0 * d * d)
-
-    return min(1.0 / (1.0 / side(shift - k) + 1.0 / side(-shift - k)), ARL_CAP)
-
-
-_GH_X, _GH_W = np.polynomial.hermite_e.hermegauss(9)  # nodes / weights for N(0, 1)
-_GH_W = _GH_W / _GH_W.sum()
-
-
-def offset_arl(arl: Any, sd: float) -> float:
-    """The false-alarm ARL over days whose offset is N(0, sd^2) (in whitened units): the
-    harmonic mean of arl(shift) over the offset (Gauss-Hermite, 9 nodes)."""
-    if sd <= 0.0:
-        return float(arl(0.0))
-    rate = sum(w / max(arl(sd * x), 1.0) for x, w in zip(_GH_X, _GH_W, strict=True))
-    return 1.0 / rate
-
-
-def mewma_arl(H: float, lam: float, p: int, m: int = 120) -> float:
-    """In-control ARL (blocks) of a MEWMA of p independent N(0, 1), signal at T^2 > H
-    (T^2 = ||E||^2 (2 - lam) / lam): Runger & Prabhu (1996) chain on ||E||^2 / lam^2."""
-    from scipy.stats import ncx2
-
-    U = H * lam / (2.0 - lam) / lam ** 2  # limit on ||E||^2 / lam^2
-    edges = np.linspace(0.0, U, m + 1)
-    mid = 0.5 * (edges[1:] + edges[:-1])
-    nc = ((1.0 - lam) ** 2) * mid  # non-centrality of ||E_k||^2 / lam^2 given state i
-    F = ncx2.cdf(edges[None, :], p, np.maximum(nc[:, None], 1e-12))
-    P = np.diff(F, axis=1)
-    with np.errstate(all="ignore"):
-        arl = float(np.linalg.solve(np.eye(m) - P, np.ones(m))[0])
-    return arl if math.isfinite(arl) and 0.0 < arl < ARL_CAP else ARL_CAP
-
-
-def mewma_arl_shift(H: float, lam: float, p: int, d: float, m1: int = 35, m2: int = 25
-                    ) -> float:
-    """ARL (blocks) of a MEWMA of p independent N(mu, 1) with ||mu|| = d, signal at T^2 > H:
-    the two-dimensional Markov chain of Runger & Prabhu (1996, JASA 91:1701) -- the EWMA's
-    component along mu (a univariate EWMA of N(d, 1), ``m1`` cells) and the squared norm of
-    the p - 1 others (non-central chi-square transitions, ``m2`` cells), the states inside
-    the control region x^2 + y < U kept. d = 0 gives :func:`mewma_arl` (p > 1)."""
-    from scipy.stats import ncx2
-
-    if d <= 0.0 or p < 2:
-        return mewma_arl(H, lam, p) if p >= 2 or d <= 0.0 else ewma_arl(
-            math.sqrt(H), lam, 101, d)
-    U = H * lam / (2.0 - lam)  # limit on ||E||^2
-    a = math.sqrt(U)
-    w1 = 2.0 * a / m1
-    c1 = -a + w1 * (np.arange(m1) + 0.5)
-    lo = (c1[None, :] - w1 / 2 - (1 - lam) * c1[:, None]) / lam - d
-    hi = (c1[None, :] + w1 / 2 - (1 - lam) * c1[:, None]) / lam - d
-    P1 = _phi(hi) - _phi(lo)
-    e2 = np.linspace(0.0, U, m2 + 1)
-    mid2 = 0.5 * (e2[1:] + e2[:-1])
-    nc = ((1.0 - lam) / lam) ** 2 * mid2
-    F = ncx2.cdf(e2[None, :] / lam ** 2, p - 1, np.maximum(nc[:, None], 1e-12))
-    P2 = np.diff(F, axis=1)
-    inside = ((c1[:, None] ** 2 + mid2[None, :]) < U).ravel()  # states kept
-    P = np.kron(P1, P2)[np.ix_(inside, inside)]
-    start = int(np.cumsum(inside)[int(np.argmin(np.abs(c1))) * m2]) - 1
-    with np.errstate(all="ignore"):
-        arl = float(np.linalg.solve(np.eye(P.shape[0]) - P, np.ones(P.shape[0]))[start])
-    return arl if math.isfinite(arl) and 0.0 < arl < ARL_CAP else ARL_CAP
-
-
-def mewma_offset_nodes(offset_sd: np.ndarray, decor: np.ndarray, n: int = 7
-                       ) -> tuple[float, ...]:
-    """Nodes of the distribution of the MEWMA's day-to-day offset norm d = ||R^-1/2 delta||,
-    delta_j ~ N(0, offset_sd_j^2) independent per channel (whitened units): the ``n``
-    quantiles at (i + 0.5) / n of 20000 seeded draws (equal weights; rounded to 0.01)."""
-    sd = np.asarray(offset_sd, dtype=float)
-    if not np.any(sd > 0.0):
-        return ()
-    g = np.random.default_rng(20261215).standard_normal((20000, sd.size))
-    d = np.linalg.norm((g * sd[None, :]) @ decor.T, axis=1)
-    q = np.quantile(d, (np.arange(n) + 0.5) / n)
-    return tuple(round(float(x), 2) for x in q)
-
-
-def mewma_offset_arl(H: float, lam: float, p: int, nodes: Sequence[float]) -> float:
-    """In-control ARL of the MEWMA over days whose offset norm has the equal-weight
-    ``nodes``: the harmonic mean of :func:`mewma_arl_shift` (as :func:`offset_arl`)."""
-    if not nodes:
-        return mewma_arl(H, lam, p)
-    rate = sum(1.0 / max(mewma_arl_shift(H, lam, p, d), 1.0) for d in nodes) / len(nodes)
-    return 1.0 / rate
-
-
-def solve_threshold(arl_target: float, arl: Any, lo: float, hi: float) -> float:
-    """The threshold x in [lo, hi] with arl(x) = arl_target (ARL increasing in x)."""
-    a, b = lo, hi
-    la = math.log(arl_target)
-    for _ in range(60):
-        mid = 0.5 * (a + b)
-        if math.log(max(arl(mid), 1e-300)) < la:
-            a = mid
-        else:
-            b = mid
-        if b - a < 2e-3 * max(1.0, mid):
-            break
-    return 0.5 * (a + b)
-
-
-def solve_threshold_log(arl_target: float, arl: Any, lo: float, hi: float) -> float:
-    """As :func:`solve_threshold` by the Illinois (regula falsi) method on log ARL, which is
-    near linear in the threshold: few evaluations of an expensive ``arl``."""
-    la = math.log(arl_target)
-    a, b = lo, hi
-    fa = math.log(max(arl(a), 1e-300)) - la
-    fb = math.log(max(arl(b), 1e-300)) - la
-    if fa >= 0.0:
-        return a
-    if fb <= 0.0:
-        return b
-    side = 0
-    for _ in range(40):
-        c = (a * fb - b * fa) / (fb - fa)
-        fc = math.log(max(arl(c), 1e-300)) - la
-        if abs(fc) < 0.02 or b - a < 2e-3 * max(1.0, c):  # ARL within 2 %
-            return c
-        if fc < 0.0:
-            a, fa = c, fc
-            if side == -1:
-                fb *= 0.5
-            side = -1
-        else:
-            b, fb = c, fc
-            if side == 1:
-                fa *= 0.5
-            side = 1
-    return 0.5 * (a + b)
-
-
-def channel_arl(arl_unit: float, channels: int) -> float:
-    """Per-channel ARL giving the unit ``arl_unit`` over ``channels`` detectors (Sidak)."""
-    p = 1.0 - (1.0 - 1.0 / arl_unit) ** (1.0 / channels)
-    return 1.0 / p
-
-
-# ------------------------------------------------------------------ config
-@dataclass(frozen=True)
-class MonitorConfig:
-    """Settings of the reference monitor (days of healthy running per false alarm)."""
-
-    method: str = "ewma"  # which detector sets the channel levels: ewma | cusum | mewma
-    arl_warn_days: float = 20.0  # unit in-control ARL of a WARN, days
-    arl_error_days: float = 200.0  # unit in-control ARL of an ERROR, days
-    ewma_lambda: float = 0.05  # per block of BLOCK_S
-    cusum_k: float = 0.5  # reference value, in whitened sd
-    mewma_lambda: float = 0.05
-    clear_blocks: int = 12  # hysteresis: below clear_fraction of the threshold this long
-    clear_fraction: float = 0.5
-    learn_s: float = 600.0  # no reference: learn on the first learn_s s after settling
-    relearn_s: float = 1800.0  # window a re-learn uses (the last relearn_s s)
-    history_events: int = 100  # alarm history kept
-    mewma_offsets: bool = True  # MEWMA threshold over the day-to-day offsets (2-D chain)
-    gate: bool = True  # hold the detectors outside the reference's coverage
-    gate_load_margin: float = DM.LOAD_MARGIN  # of 120 MW, on load and load changes
-    gate_t0_margin_k: float = DM.T0_MARGIN_K  # K, on ambient
-    # the day-to-day offset sd enters the thresholds at this one-sided upper confidence
-    # bound (chi-square, dof = the leave-one-out estimates); 0: the estimate itself
-    offset_confidence: float = 0.8
-    # the slow within-day wander of z beyond the AR(1) (ReferenceModel.slow_sd) enters the
-    # thresholds as a further random offset (docs/monitoring.md "Slow wander")
-    slow_wander: bool = True
-
-    def __post_init__(self) -> None:
-        if self.method not in ("ewma", "cusum", "mewma"):
-            raise ValueError(f"monitor method {self.method!r}: use ewma, cusum or mewma")
-        if not 0.0 < self.arl_warn_days < self.arl_error_days:
-            raise ValueError("need 0 < arl_warn_days < arl_error_days")
-        for k in ("ewma_lambda", "mewma_lambda"):
-            if not 0.0 < getattr(self, k) <= 1.0:
-                raise ValueError(f"{k} must be in (0, 1]")
-        if not 0.0 <= self.offset_confidence < 1.0:
-            raise ValueError("offset_confidence must be in [0, 1)")
-        if self.learn_s < DM.MIN_BLOCKS * BLOCK_S or self.relearn_s < DM.MIN_BLOCKS * BLOCK_S:
-            raise ValueError(f"learn_s and relearn_s must be >= {DM.MIN_BLOCKS * BLOCK_S:g} s")
-
-
-@dataclass(frozen=True)
-class Thresholds:
-    """Thresholds of the three detectors for WARN and ERROR, from the config's ARL0s."""
-
-    ewma: tuple[float, float]  # L (asymptotic sd of the EWMA)
-    cusum_k: float  # reference value (whitened sd): max(cusum_k, CUSUM_K_OFFSETS x offset sd)
-    cusum: tuple[float, float]  # h (whitened sd)
-    mewma: tuple[float, float]  # H (T^2)
-    arl_channel_blocks: tuple[float, float]
-    arl_unit_blocks: tuple[float, float]
-
-    def as_dict(self) -> dict[str, Any]:
-        return asdict(self)
-
-
-_THRESHOLD_CACHE: dict[tuple[Any, ...], Thresholds] = {}
-
-
-def thresholds(cfg: MonitorConfig, channels: int, offset_sd: float = 0.0,
-               mewma_nodes: Sequence[float] = ()) -> Thresholds:
-    """Solve the thresholds for the config (cached); ``offset_sd``: sd of a channel's
-    day-to-day offset in whitened units (EWMA and CUSUM thresholds then hold the ARL0
-    averaged over such offsets, :func:`offset_arl`); ``mewma_nodes``: the MEWMA's offset
-    norm nodes (:func:`mewma_offset_nodes`; its threshold then holds the ARL0 averaged over
-    them, :func:`mewma_offset_arl`)."""
-    offset_sd = round(float(offset_sd), 2)
-    nodes = tuple(mewma_nodes)
-    key = (cfg.arl_warn_days, cfg.arl_error_days, cfg.ewma_lambda, cfg.cusum_k,
-           cfg.mewma_lambda, channels, offset_sd, nodes)
-    if key in _THRESHOLD_CACHE:
-        return _THRESHOLD_CACHE[key]
-    per_day = SECONDS_PER_DAY / BLOCK_S
-    unit = (cfg.arl_warn_days * per_day, cfg.arl_error_days * per_day)
-    chan = tuple(channel_arl(a, channels) for a in unit)
-    lam, sd = cfg.ewma_lambda, offset_sd
-    k = max(cfg.cusum_k, CUSUM_K_OFFSETS * sd)
-    ew = tuple(solve_threshold(a, lambda x: offset_arl(
-        lambda d: ewma_arl(x, lam, 101, d), sd), 1.0, 60.0) for a in chan)
-    cu = tuple(solve_threshold(a, lambda x: offset_arl(
-        lambda d: cusum_arl(x, k, d), sd), 0.5, 2000.0) for a in chan)
-    me0 = tuple(solve_threshold(a, lambda x: mewma_arl(x, cfg.mewma_lambda, channels),
-                                1.0, 120.0) for a in unit)
-    me = me0 if not nodes else tuple(solve_threshold_log(
-        a, lambda x: mewma_offset_arl(x, cfg.mewma_lambda, channels, nodes), h0,
-        h0 + 4.0 * max(nodes) ** 2 * (2.0 - cfg.mewma_lambda) / cfg.mewma_lambda)
-        for a, h0 in zip(unit, me0, strict=True))
-    t = Thresholds(ewma=ew, cusum_k=k, cusum=cu, mewma=me, arl_channel_blocks=chan,  # type: ignore[arg-type]
-                   arl_unit_blocks=unit)
-    _THRESHOLD_CACHE[key] = t
-    return t
 
 
 # ------------------------------------------------------------------ the reference model
@@ -584,126 +327,6 @@ def learn_model(refs: Sequence[tuple[BagData, np.ndarray, np.ndarray]],
                           slow_windows=slow_n, offset_sd_ambient=offset_fit)
 
 
-# ------------------------------------------------------------------ detectors on z
-class _Hyst:
-    """Level with hysteresis: raised at once, lowered after ``n`` blocks below ``frac``."""
-
-    def __init__(self, n: int, frac: float) -> None:
-        self.level, self.below, self.n, self.frac = OK, 0, n, frac
-
-    def update(self, score: float, warn: float, err: float) -> int:
-        raised = ERROR if score >= err else WARN if score >= warn else OK
-        if raised > self.level:
-            self.level, self.below = raised, 0
-        elif raised < self.level:
-            thr = err if self.level == ERROR else warn
-            if score < self.frac * thr:
-                self.below += 1
-                if self.below >= self.n:
-                    self.level, self.below = raised, 0
-            else:
-                self.below = 0
-        else:
-            self.below = 0
-        return self.level
-
-
-def offset_sd_bound(sd: np.ndarray, dof: int, confidence: float) -> np.ndarray:
-    """One-sided upper confidence bound of offset sds estimated as the RMS of ``dof``
-    zero-mean normal offsets: sd sqrt(dof / chi2_{1-confidence}(dof)) (the chi-square
-    interval of a variance). Thresholds set with it keep the in-control ARL at least at
-    its target with probability ``confidence`` despite few reference periods (guaranteed
-    in-control performance: Goedhart, Schoonhoven & Does 2017, J. Qual. Technol. 49:155;
-    Jensen et al. 2006, J. Qual. Technol. 38:349). dof < 1 or confidence 0: sd itself."""
-    sd = np.asarray(sd, dtype=float)
-    if dof < 1 or confidence <= 0.0:
-        return sd
-    from scipy.stats import chi2
-
-    return sd * float(np.sqrt(dof / chi2.ppf(1.0 - confidence, dof)))
-
-
-class BlockDetectors:
-    """EWMA, CUSUM per channel and MEWMA across channels on whitened blocks z (C,)."""
-
-    def __init__(self, channels: Sequence[str], corr: np.ndarray, cfg: MonitorConfig,
-                 offset_sd: np.ndarray | None = None, offset_dof: int = 0,
-                 slow_sd: np.ndarray | None = None) -> None:
-        self.channels = tuple(channels)
-        self.cfg = cfg
-        C = len(self.channels)
-        sd = np.zeros(C) if offset_sd is None else np.asarray(offset_sd, dtype=float)
-        sd = offset_sd_bound(sd, offset_dof, cfg.offset_confidence)
-        if cfg.slow_wander and slow_sd is not None:  # a slow offset on top of the day's
-            sd = np.sqrt(sd ** 2 + np.asarray(slow_sd, dtype=float) ** 2)
-        self.offset_sd_used = sd
-        self.thr_ch = [thresholds(cfg, C, float(x)) for x in sd]  # per channel
-        w, Q = np.linalg.eigh(0.5 * (corr + corr.T))
-        self.decor = Q @ np.diag(1.0 / np.sqrt(np.maximum(w, 1e-3))) @ Q.T  # R^-1/2
-        self.mewma_nodes = mewma_offset_nodes(sd, self.decor) if cfg.mewma_offsets else ()
-        self.thr = thresholds(cfg, C, 0.0, self.mewma_nodes)
-        self.reset()
-
-    def reset(self) -> None:
-        C = len(self.channels)
-        cfg = self.cfg
-        self.ewma = np.zeros(C)
-        self.cp = np.zeros(C)
-        self.cm = np.zeros(C)
-        self.mw = np.zeros(C)
-        self.size = np.zeros(C)  # mean residual beyond the reference over the alarm (fraction)
-        self._acc = np.zeros(C)
-        self._n = np.zeros(C)
-        self.hyst = {m: [_Hyst(cfg.clear_blocks, cfg.clear_fraction) for _ in range(C)]
-                     for m in ("ewma", "cusum")}
-        self.unit_hyst = _Hyst(cfg.clear_blocks, cfg.clear_fraction)
-        self.scores: dict[str, np.ndarray] = {"ewma": np.zeros(C), "cusum": np.zeros(C)}
-        self.t2 = 0.0
-        self.last: dict[str, Any] = {"ewma": np.zeros(C, dtype=int),
-                                     "cusum": np.zeros(C, dtype=int), "mewma": OK}
-
-    def hold(self) -> dict[str, Any]:
-        """A block outside the reference's coverage: statistics frozen, no raise, no clear;
-        returns the levels as they were."""
-        return self.last
-
-    def update(self, z: np.ndarray, e: np.ndarray) -> dict[str, Any]:
-        """One block; returns the levels per method (channel arrays) and the MEWMA level."""
-        cfg, thr = self.cfg, self.thr
-        lam = cfg.ewma_lambda
-        z = np.where(np.isfinite(z), z, 0.0)
-        self.ewma = (1.0 - lam) * self.ewma + lam * z
-        se = math.sqrt(lam / (2.0 - lam))
-        ew = np.abs(self.ewma) / se
-        k = np.array([t.cusum_k for t in self.thr_ch])
-        cap = np.array([1.5 * t.cusum[1] for t in self.thr_ch])
-        self.cp = np.minimum(np.maximum(0.0, self.cp + z - k), cap)
-        self.cm = np.minimum(np.maximum(0.0, self.cm - z - k), cap)
-        cu = np.maximum(self.cp, self.cm)
-        lm = cfg.mewma_lambda
-        self.mw = (1.0 - lm) * self.mw + lm * (self.decor @ z)
-        self.t2 = float(self.mw @ self.mw) * (2.0 - lm) / lm
-        self.scores = {"ewma": ew, "cusum": cu}
-        lv = {"ewma": np.array([h.update(float(s), *t.ewma) for h, s, t in
-                                zip(self.hyst["ewma"], ew, self.thr_ch, strict=True)]),
-              "cusum": np.array([h.update(float(s), *t.cusum) for h, s, t in
-                                 zip(self.hyst["cusum"], cu, self.thr_ch, strict=True)])}
-        unit = self.unit_hyst.update(min(self.t2, 1.5 * thr.mewma[1]), *thr.mewma)
-        active = np.maximum(lv["ewma"], lv["cusum"]) >= WARN
-        ef = np.where(np.isfinite(e), e, 0.0)
-        self._acc = np.where(active, self._acc + ef, 0.0)
-        self._n = np.where(active, self._n + 1.0, 0.0)
-        self.size = np.where(active, self._acc / np.maximum(self._n, 1.0), ef)
-        self.last = {"ewma": lv["ewma"], "cusum": lv["cusum"], "mewma": unit}
-        return self.last
-
-    def mewma_contributions(self) -> np.ndarray:
-        """Share of T^2 per channel (of the decorrelated EWMA vector; for naming channels)."""
-        v = self.mw ** 2
-        s = float(v.sum())
-        return v / s if s > 0 else v
-
-
 def block_t0(bag: BagData, t: np.ndarray) -> np.ndarray:
     """Block means (``BLOCK_S``) of the smoothed ambient T0 (K) at rows t, for the gate."""
     return DM.block_means(t, DM.operating_point(bag, t)["T0"][:, None])[0][:, 0]
@@ -711,7 +334,8 @@ def block_t0(bag: BagData, t: np.ndarray) -> np.ndarray:
 
 def run_blocks(model: ReferenceModel, X: np.ndarray, Y: np.ndarray, tb: np.ndarray,
                cfg: MonitorConfig, T0: np.ndarray | None = None) -> dict[str, np.ndarray]:
-    """Batch: levels of every method at each block (K, C) (mewma (K,)), z (K, C),
+    """Batch: levels of every method at each block (K, C) (``mewma`` (K,), the unit's;
+    ``mewma_channels`` (K, C), the channels it names), z (K, C),
     ``held`` (K,) (the coverage gate; ambient not gated when ``T0`` is None), the scores
     ``ewma_score`` / ``cusum_score`` (K, C), ``t2`` (K,) and ``mewma_share`` (K, C, the
     channels' shares of T^2) after each block, and the ``detectors`` (their thresholds)."""
@@ -723,7 +347,8 @@ def run_blocks(model: ReferenceModel, X: np.ndarray, Y: np.ndarray, tb: np.ndarr
                          model.slow_sd)
     K, C = u.shape
     out = {"ewma": np.zeros((K, C), dtype=np.int8), "cusum": np.zeros((K, C), dtype=np.int8),
-           "mewma": np.zeros(K, dtype=np.int8), "z": z, "held": held,
+           "mewma": np.zeros(K, dtype=np.int8),
+           "mewma_channels": np.zeros((K, C), dtype=np.int8), "z": z, "held": held,
            "ewma_score": np.zeros((K, C)), "cusum_score": np.zeros((K, C)),
            "t2": np.zeros(K), "mewma_share": np.zeros((K, C)), "detectors": det}
     tp = -math.inf
@@ -731,75 +356,12 @@ def run_blocks(model: ReferenceModel, X: np.ndarray, Y: np.ndarray, tb: np.ndarr
         if tb[k] - tp > 2.0 * BLOCK_S and k:
             det.reset()  # a pause: the statistics start again (as the runtime does)
         r = det.hold() if held[k] else det.update(z[k], e[k])
-        out["ewma"][k], out["cusum"][k], out["mewma"][k] = r["ewma"], r["cusum"], r["mewma"]
+        for m in ("ewma", "cusum", "mewma", "mewma_channels"):
+            out[m][k] = r[m]
         out["ewma_score"][k], out["cusum_score"][k] = det.scores["ewma"], det.scores["cusum"]
         out["t2"][k], out["mewma_share"][k] = det.t2, det.mewma_contributions()
         tp = tb[k]
     return out
-
-
-# ------------------------------------------------------------------ alarms
-@dataclass
-class Alarm:
-    """One active alarm (a channel, or ``unit`` for the MEWMA)."""
-
-    source: str  # channel or "unit"
-    level: int
-    since_s: float  # s from the monitor's first residual
-    method: str
-    size: float = 0.0  # engineering units, beyond the reference
-    unit: str = ""
-    channels: tuple[str, ...] = ()
-
-    def text(self) -> str:
-        lv = LEVEL_NAMES[self.level]
-        if self.source == "unit":
-            return (f"{lv} unit (MEWMA) since {self.since_s:.0f} s, mostly "
-                    f"{', '.join(self.channels)}")
-        return (f"{lv} {self.source} {self.size:+.3g} {self.unit} beyond the reference "
-                f"since {self.since_s:.0f} s ({self.method})")
-
-    def as_dict(self) -> dict[str, Any]:
-        return {"source": self.source, "level": LEVEL_NAMES[self.level],
-                "since_s": round(self.since_s, 3), "method": self.method,
-                "size": self.size, "unit": self.unit, "channels": list(self.channels),
-                "text": self.text()}
-
-
-class AlarmBook:
-    """Active alarms and their history (raised, escalated, cleared) for ``twin/alarms``."""
-
-    def __init__(self, keep: int = 100) -> None:
-        self.active: dict[str, Alarm] = {}
-        self.history: deque[dict[str, Any]] = deque(maxlen=keep)
-        self.version = 0  # bumped at every change (the node publishes on change)
-
-    def set(self, source: str, level: int, t_s: float, method: str, size: float = 0.0,
-            unit: str = "", channels: tuple[str, ...] = ()) -> None:
-        a = self.active.get(source)
-        if level <= OK:
-            if a is not None:
-                del self.active[source]
-                self.history.append({"event": "cleared", "t_s": round(t_s, 3),
-                                     **a.as_dict()})
-                self.version += 1
-            return
-        if a is None or level != a.level:
-            since = t_s if a is None else a.since_s
-            new = Alarm(source, level, since, method, size, unit, channels)
-            self.active[source] = new
-            self.history.append({"event": "raised" if a is None else "changed",
-                                 "t_s": round(t_s, 3), **new.as_dict()})
-            self.version += 1
-        else:
-            a.size, a.channels = size, channels
-
-    def in_alarm(self) -> bool:
-        return bool(self.active)
-
-    def as_dict(self) -> dict[str, Any]:
-        return {"active": [a.as_dict() for a in self.active.values()],
-                "history": list(self.history)}
 
 
 # ------------------------------------------------------------------ the on-line monitor
@@ -1049,7 +611,7 @@ class ReferenceMonitor:
         res = self.det.update(z, e)
         self.blocks += 1
         method = self.cfg.method
-        lv = res["ewma"] if method in ("ewma", "mewma") else res["cusum"]
+        lv = res["mewma_channels" if method == "mewma" else method]
         self.unit_level = int(res["mewma"])
         t_s = self._t_rel(float(t[-1]))
         any_alarm = False
@@ -1058,10 +620,10 @@ class ReferenceMonitor:
             self.views[c].level = level
             unit, f = ENG_UNITS.get(c, ("", 1.0))
             size = float(self.det.size[j] * ymeas[j] * f) if math.isfinite(ymeas[j]) else 0.0
-            self.alarms.set(c, level, t_s, "ewma" if method == "mewma" else method, size, unit)
+            self.alarms.set(c, level, t_s, method, size, unit)
             any_alarm |= level >= WARN
-        share = self.det.mewma_contributions()
-        top = tuple(self.channels[j] for j in np.argsort(-share)[:2] if share[j] > 0.2)
+        share = self.det.mewma_contributions()  # the named channels, largest share first
+        top = tuple(self.channels[j] for j in np.argsort(-share) if self.det.named[j])
         self.alarms.set("unit", self.unit_level, t_s, "mewma", 0.0, "", top)
         any_alarm |= self.unit_level >= WARN
         if any_alarm:
@@ -1145,6 +707,7 @@ class ReferenceMonitor:
                 "ewma_warn_error": f"{thr.ewma[0]:.3g} / {thr.ewma[1]:.3g}",
                 "cusum_score": f"{self.det.scores['cusum'][j]:.3g}",
                 "cusum_warn_error": f"{thr.cusum[0]:.3g} / {thr.cusum[1]:.3g}",
+                "mewma_share": f"{self.det.mewma_contributions()[j]:.2f}",
                 "phi": f"{self.model.phi[j]:.3g}",
                 "arl0_unit_days_warn_error": f"{self.cfg.arl_warn_days:g} / "
                                              f"{self.cfg.arl_error_days:g}"})
