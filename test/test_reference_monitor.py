@@ -207,6 +207,13 @@ def test_mewma_decides_and_names_the_channels_carrying_its_signal():
     assert p7["method"] == "mewma" and p7["t_s"] >= unit_raise["t_s"]
     ew = _stream(model, bag, R, DET.MonitorConfig(method="ewma"))
     assert any(h["source"] == "P7" and h["method"] == "ewma" for h in ew.alarms.history)
+    # a channel whose EWMA is past its WARN threshold but that the MEWMA does not name says
+    # so at OK level (shown, not raised)
+    assert "T3" not in mon.alarms.active
+    assert mon.message("T3") == "residual as the reference's at this operating point"
+    mon.det.scores["ewma"][0] = mon.det.thr_ch[0].ewma[0] + 1.0
+    assert "not named by the unit's MEWMA (not an alarm)" in mon.message("T3")
+    assert mon.views["T3"].level == OK
 
 
 def test_relearn_is_refused_in_alarm_and_accepted_when_clean():

@@ -721,9 +721,17 @@ class ReferenceMonitor:
         if self.model is None:
             return f"learning the reference on the first {self.cfg.learn_s:.0f} s"
         a = self.alarms.active.get(ch)
-        if a is None:
-            return self.held or "residual as the reference's at this operating point"
-        return a.text() + (f"; {self.held}" if self.held else "")
+        if a is not None:
+            return a.text() + (f"; {self.held}" if self.held else "")
+        if self.held:
+            return self.held
+        j = self.channels.index(ch)
+        if self.cfg.method == "mewma" and self.det is not None:
+            ew, warn = float(self.det.scores["ewma"][j]), self.det.thr_ch[j].ewma[0]
+            if ew >= warn:  # shown, not raised: the unit's MEWMA decides (docs/monitoring.md)
+                return (f"EWMA {ew:.3g} above its WARN threshold {warn:.3g}, not named by "
+                        "the unit's MEWMA (not an alarm)")
+        return "residual as the reference's at this operating point"
 
     def unit_message(self) -> str:
         if self.model is None:
