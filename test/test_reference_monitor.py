@@ -269,7 +269,8 @@ def test_replay_with_a_learned_reference_keeps_a_healthy_bag_out_of_error():
 
 def test_node_relearn_service_and_reference_parameter():
     """twin_node: ``~/relearn`` (std_srvs/Trigger) answers with a reason; a reference that
-    is not there is one line at start (SystemExit), no traceback."""
+    is not there, or an unknown ``reference_method``, is one line at start (SystemExit), no
+    traceback."""
     import os
 
     rclpy = pytest.importorskip("rclpy")
@@ -304,6 +305,13 @@ def test_node_relearn_service_and_reference_parameter():
         nodes.append(bad)
         with pytest.raises(SystemExit, match="twin_node: reference: .*no such bag"):
             bad.start()
+        assert node.get_parameter("reference_method").value == "mewma"
+        odd = TwinNode("twin_odd", context=ctx, defer_start=True,
+                       parameter_overrides=[Parameter("reference", value="bags/case_a_ref"),
+                                            Parameter("reference_method", value="hotelling")])
+        nodes.append(odd)
+        with pytest.raises(SystemExit, match="reference_method 'hotelling': use 'mewma'"):
+            odd.start()
     finally:
         ex.shutdown()
         for n in nodes:
