@@ -9,10 +9,13 @@ and leaves residuals that are not noise. Significance does not depend on it (its
 its shrinkage reaches the new value; every other verdict stays. No diagnosis is re-run.
 
     python bench/rescore_shrink_rule.py FOLDER [FOLDER ...] [--values 0.9 0.85 0.8 0.75]
+                                        [--misses]
 
 Prints one JSON object: per value, top-1 on oracle-detectable cases, false alarms on
 effect-free cases, and the cases whose verdict changed (folder, case, truth, new verdict,
-shrinkage).
+shrinkage). ``--misses`` adds the oracle-detectable cases the verdict got wrong, counted
+by (truth, verdict), each with the true effect's best-ranked candidate (held-out dBIC,
+shrinkage, material) and the oracle's signature size (noise levels).
 """
 
 from __future__ import annotations
@@ -75,11 +78,39 @@ def rescore(folders: list[Path], value: float) -> dict:
             "false_alarm_rate": s.get("false_alarm_rate"), "changed": changed}
 
 
+def misses(folders: list[Path]) -> dict:
+    """Oracle-detectable cases whose verdict is wrong (the benchmark's rule: right when equal
+    to the expected verdict, or ``model_form`` for an expected ``none``)."""
+    rows, counts = [], {}
+    for f in folders:
+        for p in sorted((f / "results").glob("*.json")):
+            r = json.loads(p.read_text())
+            t = json.loads((f / "truth" / p.name).read_text())
+            o = json.loads((f / "oracle" / p.name).read_text()) \
+                if (f / "oracle" / p.name).exists() else {}
+            exp, got = t["expected"], r["verdict"]
+            if got == exp or (exp == "none" and got == "model_form") or \
+                    not (o.get("detectable") or t["effect"] == "none" or exp == "unexplained"):
+                continue
+            key = f"{t['effect']} -> {got}"
+            counts[key] = counts.get(key, 0) + 1
+            true = [s for s in r.get("ranking", []) if s.get("effect") == t["effect"]]
+            rows.append({"folder": str(f), "case": r.get("case"), "truth": t["effect"],
+                         "verdict": got, "oracle_material": o.get("material"),
+                         "true_candidate": None if not true else {
+                             k: true[0].get(k) for k in ("label", "dbic", "shrinkage",
+                                                         "material")}})
+    return {"count": len(rows), "by_truth_and_verdict": dict(sorted(counts.items())),
+            "cases": rows}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("folders", nargs="+", type=Path, help="gap-benchmark --out folders")
     ap.add_argument("--values", nargs="+", type=float,
                     default=[scoring.SHRINK_HIGH, 0.85, 0.8, scoring.SHRINK_NOISE])
+    ap.add_argument("--misses", action="store_true",
+                    help="also list the oracle-detectable cases the verdict got wrong")
     a = ap.parse_args()
     for f in a.folders:
         if not (f / "results").is_dir() or not (f / "truth").is_dir():
@@ -87,8 +118,11 @@ def main() -> None:
     for v in a.values:
         if not 0.0 < v <= 1.0:
             raise SystemExit(f"--values {v}: must be in (0, 1]")
-    print(json.dumps({"folders": [str(f) for f in a.folders],
-                      "rescored": [rescore(a.folders, v) for v in a.values]}, indent=1))
+    out = {"folders": [str(f) for f in a.folders],
+           "rescored": [rescore(a.folders, v) for v in a.values]}
+    if a.misses:
+        out["misses"] = misses(a.folders)
+    print(json.dumps(out, indent=1))
 
 
 if __name__ == "__main__":
