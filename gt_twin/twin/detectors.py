@@ -25,7 +25,7 @@ from gt_twin.twin.arl import (
     solve_threshold,
     solve_threshold_log,
 )
-from gt_twin.twin.monitoring import ERROR, OK, WARN
+from gt_twin.twin.monitoring import OK, WARN, hysteresis_step
 
 BLOCK_S = DM.BLOCK_S  # s, block means (the discrepancy model's own block length)
 SECONDS_PER_DAY = 86400.0
@@ -137,19 +137,8 @@ class _Hyst:
         self.level, self.below, self.n, self.frac = OK, 0, n, frac
 
     def update(self, score: float, warn: float, err: float) -> int:
-        raised = ERROR if score >= err else WARN if score >= warn else OK
-        if raised > self.level:
-            self.level, self.below = raised, 0
-        elif raised < self.level:
-            thr = err if self.level == ERROR else warn
-            if score < self.frac * thr:
-                self.below += 1
-                if self.below >= self.n:
-                    self.level, self.below = raised, 0
-            else:
-                self.below = 0
-        else:
-            self.below = 0
+        self.level, self.below = hysteresis_step(self.level, self.below, score, warn, err,
+                                                 self.frac, self.n)
         return self.level
 
 

@@ -26,6 +26,22 @@ OK, WARN, ERROR, STALE = 0, 1, 2, 3
 LEVEL_NAMES = {OK: "OK", WARN: "WARN", ERROR: "ERROR", STALE: "STALE"}
 
 
+def hysteresis_step(level: int, below: int, score: float, warn: float, err: float,
+                    clear_fraction: float, clear_count: int) -> tuple[int, int]:
+    """One update of a level with hysteresis: ``(level, below)`` after ``score``. Raised at
+    once when a threshold is crossed; lowered only after ``clear_count`` consecutive
+    updates below ``clear_fraction`` of the threshold of the current level."""
+    raised = ERROR if score >= err else WARN if score >= warn else OK
+    if raised > level:
+        return raised, 0
+    if raised < level:
+        threshold = err if level == ERROR else warn
+        if score < clear_fraction * threshold:
+            below += 1
+            return (raised, 0) if below >= clear_count else (level, below)
+    return level, 0
+
+
 @dataclass(frozen=True)
 class DetectorConfig:
     """Thresholds in units of the learned noise level (see module docstring)."""
@@ -121,20 +137,8 @@ class ResidualDetector:
             self.stat = score
             warn, err = cfg.cusum_warn, cfg.cusum_error
         self.score = score
-        raised = ERROR if score >= err else WARN if score >= warn else OK
-        if raised > self.level:
-            self.level, self._below = raised, 0
-        elif raised < self.level:
-            threshold = err if self.level == ERROR else warn
-            if score < cfg.clear_fraction * threshold:
-                self._below += 1
-                if self._below >= cfg.clear_samples:
-                    self.level = raised
-                    self._below = 0
-            else:
-                self._below = 0
-        else:
-            self._below = 0
+        self.level, self._below = hysteresis_step(self.level, self._below, score, warn, err,
+                                                  cfg.clear_fraction, cfg.clear_samples)
         return self.level
 
     def describe(self) -> dict[str, str]:
