@@ -342,9 +342,15 @@ def run_unit(unit: int, args) -> dict:
                 delay[f"{m}_alarm_blocks_before_start"] = pre
             cases.append({"effect": name, "magnitude": d.magnitude_range[0], "unit": d.unit,
                           "shape": d.shape, "seed": seed, "delay_min": delay,
+                          "T0_range_K": [round(float(bag.U[:, 0].min()), 2),
+                                         round(float(bag.U[:, 0].max()), 2)],
                           "case_min_after_start": (dur - start) / 60.0})
             _log(args, unit, "case", cases[-1])
-    return {"unit": unit, "reference": model.summary(), "days": days, "cases": cases,
+    ref_t0 = np.concatenate([b.U[:, 0] for b, _, _ in triples])
+    return {"unit": unit, "reference": model.summary(),
+            "reference_T0_range_K": [round(float(ref_t0.min()), 2),
+                                     round(float(ref_t0.max()), 2)],
+            "days": days, "cases": cases,
             "wall_s": time.perf_counter() - wall0}
 
 
