@@ -33,6 +33,20 @@ constant bias or a drift): a junction or electronics offset is a constant (ASTM 
 drift a separate fault (IEC 60770). Fitted as bias + drift alone, a constant bias borrows
 a drift from the first 60 % of the bag's model-form wander and extrapolates it into the
 held-out 40 % (docs/gap.md §10, session 7).
+
+**Fit band** (``FitContext.fit_band_hz``): against a reference the residuals are taken
+relative to the discrepancy model, which is learned on 5 s block means
+(:data:`gt_twin.gap.discrepancy.BLOCK_S`) and so describes the model-form error only up to
+their Nyquist frequency, 1 / (2 x 5 s) = 0.1 Hz; above it the residual carries the plant's
+own fast dynamics (rake probes with lags of seconds, metal soakage, control loops), which
+the twin's candidate signatures do not share in shape. A candidate that changes the steady
+operating point (every one but :data:`DYNAMIC_ONLY`) is then fitted on the bins up to that
+frequency only (band-spectrum regression, Engle 1974, Int. Econ. Rev. 15:1): the
+quasi-steady part that gas-path analysis uses. Fitted over every bin, a fuel-LHV step of
+-1.3 % on the variant plant was fitted as -5.1 % with a rate, trading the twin's transient
+gain for a level the whitening weights little (docs/gap.md §10, session 9). Candidates
+whose signature exists only in the dynamics (a sensor lag, heat soakage, wrong inertia or
+volume) keep every bin. Scores (:mod:`gt_twin.gap.scoring`) keep every bin either way.
 """
 
 from __future__ import annotations
@@ -139,6 +153,8 @@ SHAPES: dict[tuple[str, str], tuple[tuple[str, ...], tuple[tuple[float, float], 
     ("sensor_bias", "const"): (("bias",), ((-0.05, 0.05),), ConstantBias),
 }
 DEFAULT_SHAPES = ("sat", "const")
+# effects with no steady-state signature: fitted over every frequency bin even in a fit band
+DYNAMIC_ONLY = ("tc_lag", "heat_soakage", "wrong_J", "wrong_V4", "p3_oscillation")
 MAX_NFEV_MODEL = 8
 MAX_NFEV_SENSOR = 40
 
@@ -167,6 +183,11 @@ class Candidate:
     @property
     def sensor_only(self) -> bool:
         return set(self.spec.hooks) <= {"measured"}
+
+    @property
+    def dynamic_only(self) -> bool:
+        """The effect changes only the dynamics (no steady-state signature)."""
+        return self.name in DYNAMIC_ONLY
 
     @property
     def n_params(self) -> int:
@@ -268,6 +289,13 @@ class FitContext:
     # the reference's model-form error at each measurement row (N, C; fractions), taken off
     # every residual (gt_twin.gap.discrepancy); None without a reference
     offset: np.ndarray | None = None
+    # Hz: steady-state candidates are fitted on the frequencies up to this (module doc);
+    # None: every frequency
+    fit_band_hz: float | None = None
+
+    def band_of(self, cand: Candidate) -> float | None:
+        """The fit band (Hz) of ``cand``: None (every bin) for dynamic-only effects."""
+        return None if cand.dynamic_only else self.fit_band_hz
 
     def residuals_of(self, run: TwinRun) -> tuple[np.ndarray, np.ndarray]:
         """Residuals (fractions) and validity at the measurement rows the run covers."""
@@ -301,7 +329,7 @@ class FitResult:
 
     candidate: Candidate
     values: dict[str, float]
-    cost_train: float  # whitened sum of squares on the training rows
+    cost_train: float  # whitened sum of squares on the training rows (in the fit band)
     R: np.ndarray  # residuals over the whole bag at the fitted values
     evaluations: int
     wall_s: float
@@ -312,7 +340,7 @@ class FitResult:
 def _cost_vector(ctx: FitContext, cand: Candidate, values: dict[str, float]) -> np.ndarray:
     run = ctx.run(cand, values, full=False)
     R, _ = ctx.residuals_of(run)
-    return ctx.noise.whiten(R, ctx.train).ravel()
+    return ctx.noise.whiten(R, ctx.train, ctx.band_of(cand)).ravel()
 
 
 def fit_candidate(ctx: FitContext, cand: Candidate) -> FitResult:

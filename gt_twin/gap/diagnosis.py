@@ -94,6 +94,10 @@ class Options:
     # with a reference: calibrate the sensor-level CALIBRATED candidates on healthy
     # stretches of the references as long as the bag, too (reference_gains)
     reference_windows: bool = True
+    # with a reference: fit the steady-state candidates on the frequencies up to the
+    # discrepancy model's Nyquist frequency, 0.5 / discrepancy.BLOCK_S (candidates, "Fit
+    # band"); False: every frequency, as before session 9
+    steady_fit_band: bool = True
 
 
 NO_REFERENCE = ("no reference: the diagnosis cannot separate model-form error of the twin "
@@ -527,8 +531,11 @@ def diagnose(bag: BagData, engine: Engine | None = None,
     wall_base = time.perf_counter() - wall0
     stop_u = int(min(np.searchsorted(bag.tu, t_split, side="right") + 2, bag.tu.size))
     light = replace(noise, null=[])
+    # against a reference, steady-state candidates are fitted up to the discrepancy
+    # model's Nyquist frequency (gt_twin.gap.candidates, "Fit band")
+    band = 0.5 / DM.BLOCK_S if reference is not None and opt.steady_fit_band else None
     ctx = FitContext(bag=bag, spec=spec, noise=light, base=base, train=train, test=test,
-                     stop_u=stop_u, offset=offset)
+                     stop_u=stop_u, offset=offset, fit_band_hz=band)
     cands = library_candidates(opt.shapes)
     if opt.candidates is not None:
         cands = [c for c in cands if c.name in opt.candidates]
@@ -539,7 +546,7 @@ def diagnose(bag: BagData, engine: Engine | None = None,
         rep = replicate(bag, spec, noise, seed=opt.seed + 17 * k)
         rep_base = run_twin(spec, rep.tu, rep.U)
         ctx_rep = FitContext(bag=rep, spec=spec, noise=light, base=rep_base, train=train,
-                             test=test, stop_u=stop_u)
+                             test=test, stop_u=stop_u, fit_band_hz=band)
         R0_rep, _ = ctx_rep.residuals_of(rep_base)
         s0_rep += [sums_of_squares(R0_rep, noise, train, test)] * len(calib)
         tasks += [(ctx_rep, c) for c in calib]

@@ -73,20 +73,26 @@ class ChannelNoise:
     def level(self, f: np.ndarray) -> np.ndarray:
         return np.interp(f, self.f, self.S)
 
-    def whiten(self, x: np.ndarray, rows: slice, dt: float) -> np.ndarray:
+    def whiten(self, x: np.ndarray, rows: slice, dt: float,
+               f_max: float | None = None) -> np.ndarray:
         """Innovations of x[rows] (a contiguous block): divide by g, then by sqrt(PSD).
 
         The block is extended by its mirror image before the FFT, so that the implied
         periodic series has no jump at the ends (a jump would put a trend's or an offset's
         energy at high frequencies, where the noise is small, and exaggerate it).
+        ``f_max`` (Hz): keep only the bins at or below it (band-spectrum regression:
+        Engle 1974, Int. Econ. Rev. 15:1), else every bin.
         """
         z = x[rows] / self.g[rows]
         n = z.size
         if n < 4:
             return z
         X = np.fft.rfft(np.concatenate([z, z[::-1]]))
-        S = self.level(np.fft.rfftfreq(2 * n, dt))
-        return np.fft.irfft(X / np.sqrt(np.maximum(S, 1e-300)), 2 * n)[:n]
+        f = np.fft.rfftfreq(2 * n, dt)
+        W = X / np.sqrt(np.maximum(self.level(f), 1e-300))
+        if f_max is not None:
+            W[f > f_max] = 0.0
+        return np.fft.irfft(W, 2 * n)[:n]
 
 
 @dataclass
@@ -108,17 +114,21 @@ class NoiseModel:
         """The compared channels, in the column order of the residuals."""
         return tuple(self.channels)
 
-    def whiten_channel(self, c: str, x: np.ndarray, rows: np.ndarray) -> np.ndarray:
-        """Whiten one channel's series x on the contiguous rows where ``rows`` is True."""
+    def whiten_channel(self, c: str, x: np.ndarray, rows: np.ndarray,
+                       f_max: float | None = None) -> np.ndarray:
+        """Whiten one channel's series x on the contiguous rows where ``rows`` is True
+        (only the frequencies up to ``f_max``, Hz, when given)."""
         idx = np.flatnonzero(rows)
         if idx.size == 0:
             return np.zeros(0)
-        return self.channels[c].whiten(x, slice(idx[0], idx[-1] + 1), self.dt)
+        return self.channels[c].whiten(x, slice(idx[0], idx[-1] + 1), self.dt, f_max)
 
-    def whiten(self, R: np.ndarray, rows: np.ndarray) -> np.ndarray:
-        """Residuals R (N, 5) fractions on a contiguous block of rows -> innovations."""
+    def whiten(self, R: np.ndarray, rows: np.ndarray, f_max: float | None = None
+               ) -> np.ndarray:
+        """Residuals R (N, 5) fractions on a contiguous block of rows -> innovations
+        (only the frequencies up to ``f_max``, Hz, when given)."""
         R = np.where(np.isfinite(R), R, PENALTY)
-        return np.column_stack([self.whiten_channel(c, R[:, k], rows)
+        return np.column_stack([self.whiten_channel(c, R[:, k], rows, f_max)
                                 for k, c in enumerate(self.names)])
 
     def summary(self) -> dict:
