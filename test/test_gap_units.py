@@ -342,3 +342,33 @@ def test_saturating_fouling_signature_is_fitted():
     b = c.spec.bounds_dict
     assert b["eta_ratio"][0] < 0.3 and b["eta_ratio"][1] > 1.0
     assert b["pi_ratio"][0] <= 0.0 and b["pi_ratio"][1] > 0.9
+
+
+def test_band_limited_whitening_keeps_the_slow_part_only():
+    """``f_max`` keeps the bins up to it (band-spectrum regression): with a flat unit
+    spectrum the whitened series is the slow part of the input. A 100 s sine plus a 2 s
+    sine of the same amplitude, cut at 0.1 Hz: measured error against the slow sine alone
+    (amplitude 1) RMS 0.0122, max 0.0098 beyond the first and last 10 s (the mirror
+    extension's kink rings at the ends: 0.19 there); bounds 0.02. Every bin (f_max None)
+    returns the input unchanged (measured 2e-15; bound 1e-12)."""
+    n, dt = 6000, 0.1
+    t = np.arange(n) * dt
+    slow, fast = np.sin(2 * np.pi * t / 100.0), np.sin(2 * np.pi * t / 2.0)
+    ch = ChannelNoise(f=np.fft.rfftfreq(n, dt), S=np.ones(n // 2 + 1), g=np.ones(n))
+    w = ch.whiten(slow + fast, slice(0, n), dt, f_max=0.1)
+    assert np.sqrt(np.mean((w - slow) ** 2)) < 0.02
+    assert np.max(np.abs(w - slow)[100:-100]) < 0.02
+    assert np.max(np.abs(ch.whiten(slow + fast, slice(0, n), dt) - (slow + fast))) < 1e-12
+
+
+def test_only_steady_state_candidates_get_the_fit_band():
+    from gt_twin.gap.candidates import DYNAMIC_ONLY, FitContext, library_candidates
+    from gt_twin.plant.effects import EFFECTS
+
+    assert set(DYNAMIC_ONLY) <= set(EFFECTS)  # library candidates, no misspelt name
+    ctx = FitContext(bag=None, spec=None, noise=None, base=None, train=np.ones(1, bool),
+                     test=np.ones(1, bool), stop_u=0, fit_band_hz=0.1)
+    bands = {c.label: ctx.band_of(c) for c in library_candidates()}
+    assert bands["tc_lag"] is None and bands["wrong_J"] is None
+    assert bands["fuel_lhv_drift"] == 0.1 and bands["sensor_bias[T7,const]"] == 0.1
+    assert bands["compressor_fouling[sat]"] == 0.1

@@ -154,7 +154,7 @@ SHAPES: dict[tuple[str, str], tuple[tuple[str, ...], tuple[tuple[float, float], 
 }
 DEFAULT_SHAPES = ("sat", "const")
 # effects with no steady-state signature: fitted over every frequency bin even in a fit band
-DYNAMIC_ONLY = ("tc_lag", "heat_soakage", "wrong_J", "wrong_V4", "p3_oscillation")
+DYNAMIC_ONLY = ("tc_lag", "heat_soakage", "wrong_J", "wrong_V4")
 MAX_NFEV_MODEL = 8
 MAX_NFEV_SENSOR = 40
 
