@@ -372,3 +372,38 @@ def test_only_steady_state_candidates_get_the_fit_band():
     assert bands["tc_lag"] is None and bands["wrong_J"] is None
     assert bands["fuel_lhv_drift"] == 0.1 and bands["sensor_bias[T7,const]"] == 0.1
     assert bands["compressor_fouling[sat]"] == 0.1
+
+
+def test_variant_benchmark_folder_refuses_the_other_fit_band(tmp_path):
+    """A folder's cases are all diagnosed with or all without the steady-state fit band."""
+    B.run_variant(tmp_path, 3, 0, 0, classes=("none",))
+    assert json.loads((tmp_path / "benchmark.json").read_text())["fit_band"] is False
+    with pytest.raises(ValueError, match="another benchmark"):
+        B.run_variant(tmp_path, 3, 0, 0, classes=("none",), fit_band=True)
+    B.run_variant(tmp_path, 3, 0, 0, classes=("none",))  # the same settings: accepted
+
+
+def test_fit_band_flags_reach_the_options(monkeypatch):
+    import argparse
+
+    from gt_twin.commands import diagnose, gap_benchmark
+    from gt_twin.gap import diagnosis
+
+    for mod, argv in ((diagnose, ["bag"]), (gap_benchmark, [])):
+        p = argparse.ArgumentParser()
+        mod.add_arguments(p)
+        assert p.parse_args(argv).fit_band is False
+        assert p.parse_args([*argv, "--fit-band"]).fit_band is True
+    seen = []
+
+    def stop(bag, correction, opt, *a, **k):
+        seen.append(opt.steady_fit_band)
+        raise RuntimeError("stop")
+
+    monkeypatch.setattr(diagnosis, "diagnose_bag", stop)
+    p = argparse.ArgumentParser()
+    diagnose.add_arguments(p)
+    for argv in (["bag", "--workers", "1"], ["bag", "--workers", "1", "--fit-band"]):
+        with pytest.raises(RuntimeError, match="stop"):
+            diagnose.run(p.parse_args(argv))
+    assert seen == [False, True]

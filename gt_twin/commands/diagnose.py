@@ -49,6 +49,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--candidates", default=None,
                    help="comma-separated library effects to try (default: all)")
     p.add_argument("--seed", type=int, default=0, help="seed of the noise Monte-Carlo")
+    p.add_argument("--fit-band", action="store_true",
+                   help="with --reference: fit the steady-state candidates below the "
+                        "discrepancy's Nyquist, 0.1 Hz (off by default; docs/gap.md §4)")
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
@@ -68,7 +71,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             raise InputError(f"unknown candidates {unknown}; library: {sorted(EFFECTS)}")
     opt = Options(kind=args.model, mode=args.mode, dstep=args.dstep,
                   train_fraction=args.train_fraction, workers=max(int(args.workers), 1),
-                  candidates=cands, seed=args.seed)
+                  candidates=cands, seed=args.seed, steady_fit_band=args.fit_band)
     progress(f"diagnose: {args.bag} ({opt.kind.upper()} twin, {opt.mode} mode, dstep "
              f"{opt.dstep} s, {opt.workers} workers)")
     if args.reference:

@@ -55,6 +55,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="--plant variant: the case's references: span (default) the "
                         "--reference-s head of its day plus a healthy day of the unit "
                         "spanning the case's load range at its ambient; head: the head only")
+    p.add_argument("--fit-band", action="store_true",
+                   help="--plant variant: fit the steady-state candidates below the "
+                        "discrepancy's Nyquist, 0.1 Hz (off by default: it raises false "
+                        "alarms; docs/gap.md section 10, session 9)")
     p.add_argument("--classes", default=None, metavar="A,B,...",
                    help="draw the cases from these classes only (default: all 12 library "
                         "effects, none and the out-of-library ones; 'none' = false-alarm run)")
@@ -91,7 +95,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                                     workers=max(args.workers, 1), keep_bags=args.keep_bags,
                                     classes=classes, progress=report, mode=args.mode,
                                     scheduler=args.scheduler, reference_s=args.reference_s,
-                                    reference=args.reference_design)
+                                    reference=args.reference_design,
+                                    fit_band=args.fit_band)
             else:
                 ran = B.run(args.out, args.seed, args.start, args.cases,
                             duration_s=args.duration, rate_hz=args.rate,

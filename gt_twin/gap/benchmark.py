@@ -480,9 +480,10 @@ def variant_oracle(d: Any, cs: VariantCase) -> dict:
 
 
 def run_variant_case(cs: VariantCase, out: Path, keep_bags: bool = False, workers: int = 1,
-                     mode: str = "grid") -> dict:
+                     mode: str = "grid", fit_band: bool = False) -> dict:
     """Simulate the unit, diagnose the case bag against its reference (blind: two bag
-    paths), then the oracle; writes truth/, results/, oracle/."""
+    paths), then the oracle; writes truth/, results/, oracle/. ``fit_band``: the
+    diagnosis's ``Options.steady_fit_band``."""
     from gt_twin.gap.diagnosis import Options, diagnose_bag
 
     t0 = time.perf_counter()
@@ -491,7 +492,8 @@ def run_variant_case(cs: VariantCase, out: Path, keep_bags: bool = False, worker
     refs, bag = make_variant_case_bags(cs, out)
     t_sim = time.perf_counter() - t0
     try:
-        d = diagnose_bag(bag, options=Options(workers=workers, mode=mode), references=refs)
+        d = diagnose_bag(bag, options=Options(workers=workers, mode=mode,
+                                              steady_fit_band=fit_band), references=refs)
     except Exception as exc:  # noqa: BLE001 - a failed case is scored as such
         d = None
         res = _failed_case(cs.case, exc, time.perf_counter() - t0 - t_sim, t_sim)
@@ -537,20 +539,23 @@ def run_variant(out: str | Path, seed: int, start: int, cases: int, *,
                 duration_s: float = 600.0, rate_hz: float = 10.0, workers: int = 2,
                 keep_bags: bool = False, classes: tuple[str, ...] = VARIANT_CLASSES,
                 progress=None, mode: str = "grid", scheduler: str | None = None,
-                reference_s: float = REFERENCE_S, reference: str = "span") -> list[dict]:
+                reference_s: float = REFERENCE_S, reference: str = "span",
+                fit_band: bool = False) -> list[dict]:
     """Variant-plant cases start .. start + cases - 1 (skipping finished ones) as tasks on
     Dask (``scheduler`` address, or a LocalCluster of ``workers``); references by
-    ``reference`` (REFERENCE_DESIGNS, default ``span``)."""
+    ``reference`` (REFERENCE_DESIGNS, default ``span``); ``fit_band``: the diagnosis's
+    steady-state fit band (``Options.steady_fit_band``)."""
     out = Path(out)
     (out / "results").mkdir(parents=True, exist_ok=True)
     meta = out / "benchmark.json"
     classes = tuple(classes)
     info = {"seed": seed, "duration_s": duration_s, "rate_hz": rate_hz, "classes": classes,
             "mode": mode, "plant_mode": "grid", "plant": "variant",
-            "reference_s": reference_s, "reference": reference}
+            "reference_s": reference_s, "reference": reference, "fit_band": fit_band}
     if meta.exists():
         old = json.loads(meta.read_text())
         old.setdefault("reference", "head")  # folders written before the span design
+        old.setdefault("fit_band", False)  # folders written before the option
         if {k: old.get(k) for k in info} != {**info, "classes": list(classes)}:
             raise ValueError(f"{out} holds another benchmark ({old}): use another --out")
     else:
@@ -558,7 +563,7 @@ def run_variant(out: str | Path, seed: int, start: int, cases: int, *,
     todo = [variant_case(seed, k, duration_s, rate_hz, classes, reference_s, reference)
             for k in range(start, start + cases)]
     todo = [c for c in todo if not (out / "results" / f"{c.name}.json").exists()]
-    tasks = [(c, out, keep_bags, 1, mode) for c in todo]
+    tasks = [(c, out, keep_bags, 1, mode, fit_band) for c in todo]
     done: list[dict] = []
     client = dask_client(scheduler, workers) if tasks and (workers > 1 or scheduler) else None
     if client is not None:
