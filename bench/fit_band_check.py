@@ -43,8 +43,13 @@ def main(argv: list[str]) -> int:
     except ValueError as exc:
         print(f"fit_band_check: BANDS are numbers (Hz) or 'all' ({exc})", file=sys.stderr)
         return 2
-    with open(argv[0], "rb") as fh:
-        d = pickle.load(fh)["d"]
+    try:
+        with open(argv[0], "rb") as fh:
+            d = pickle.load(fh)["d"]
+    except (OSError, pickle.UnpicklingError, EOFError, KeyError, TypeError) as exc:
+        print(f"fit_band_check: {argv[0]} is not a pickle of rediagnose_variant_case.py "
+              f"({type(exc).__name__}: {exc})", file=sys.stderr)
+        return 2
     ctx = d.context
     by_label = {c.label: c for c in C.library_candidates(tuple({sh for _, sh in C.SHAPES}))}
     unknown = [lab for lab in argv[1].split(",") if lab not in by_label]
