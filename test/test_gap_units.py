@@ -383,7 +383,7 @@ def test_variant_benchmark_folder_refuses_the_other_fit_band(tmp_path):
     B.run_variant(tmp_path, 3, 0, 0, classes=("none",))  # the same settings: accepted
 
 
-def test_fit_band_flags_reach_the_options(monkeypatch):
+def test_fit_band_flags_reach_the_options(monkeypatch, capsys):
     import argparse
 
     from gt_twin.commands import diagnose, gap_benchmark
@@ -407,3 +407,16 @@ def test_fit_band_flags_reach_the_options(monkeypatch):
         with pytest.raises(RuntimeError, match="stop"):
             diagnose.run(p.parse_args(argv))
     assert seen == [False, True]
+    assert "--fit-band has no effect without --reference" in capsys.readouterr().err
+
+
+def test_fit_band_on_the_twin_plant_is_a_one_line_error():
+    import argparse
+
+    from gt_twin.commands import gap_benchmark
+    from gt_twin.errors import InputError
+
+    p = argparse.ArgumentParser()
+    gap_benchmark.add_arguments(p)
+    with pytest.raises(InputError, match="--fit-band is for --plant variant"):
+        gap_benchmark.run(p.parse_args(["--cases", "1", "--fit-band"]))

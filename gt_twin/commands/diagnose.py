@@ -74,6 +74,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                   candidates=cands, seed=args.seed, steady_fit_band=args.fit_band)
     progress(f"diagnose: {args.bag} ({opt.kind.upper()} twin, {opt.mode} mode, dstep "
              f"{opt.dstep} s, {opt.workers} workers)")
+    if args.fit_band and not args.reference:
+        progress("diagnose: --fit-band has no effect without --reference (the fit band is "
+                 "the reference's discrepancy model's)")
     if args.reference:
         progress(f"diagnose: reference {', '.join(args.reference)} (calibration + "
                  "model-form error)")

@@ -75,6 +75,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             raise InputError("--cases and --start must be >= 0")
         if not 60.0 <= args.duration <= 7200.0:
             raise InputError(f"--duration {args.duration}: use 60-7200 s")
+        if args.fit_band and args.plant != "variant":
+            raise InputError("--fit-band is for --plant variant (the twin plant is diagnosed "
+                             "without a reference, where there is no fit band)")
 
         bar = progress_bar(total=args.cases, desc=NAME, unit="case")
 

@@ -35,8 +35,9 @@ a drift from the first 60 % of the bag's model-form wander and extrapolates it i
 held-out 40 % (docs/gap.md §10, session 7).
 
 **Fit band** (``FitContext.fit_band_hz``; an option, ``Options.steady_fit_band``, off by
-default: measured in session 9 it names more library effects right and raises false alarms
-on effect-free variants, docs/gap.md §10): against a reference the residuals are taken
+default: measured in session 9 it sizes level-type effects better, but names fewer effects
+right on a fresh seed and raises false alarms on effect-free variants, docs/gap.md §10):
+against a reference the residuals are taken
 relative to the discrepancy model, which is learned on 5 s block means
 (:data:`gt_twin.gap.discrepancy.BLOCK_S`) and so describes the model-form error only up to
 their Nyquist frequency, 1 / (2 x 5 s) = 0.1 Hz; above it the residual carries the plant's

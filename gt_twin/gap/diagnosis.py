@@ -96,8 +96,9 @@ class Options:
     reference_windows: bool = True
     # with a reference: fit the steady-state candidates on the frequencies up to the
     # discrepancy model's Nyquist frequency, 0.5 / discrepancy.BLOCK_S (candidates, "Fit
-    # band"). Off by default: measured in session 9 it names more effects right and raises
-    # false alarms on effect-free variants (docs/gap.md section 10)
+    # band"). Off by default: measured in session 9 it sizes level-type effects better but
+    # names fewer effects right on a fresh seed and raises false alarms on effect-free
+    # variants (docs/gap.md section 10)
     steady_fit_band: bool = False
 
 
