@@ -46,8 +46,11 @@ the twin's candidate signatures do not share in shape. A candidate that changes 
 operating point (every one but :data:`DYNAMIC_ONLY`) is then fitted on the bins up to that
 frequency only (band-spectrum regression, Engle 1974, Int. Econ. Rev. 15:1): the
 quasi-steady part that gas-path analysis uses. Fitted over every bin, a fuel-LHV step of
--1.3 % on the variant plant was fitted as -5.1 % with a rate, trading the twin's transient
-gain for a level the whitening weights little (docs/gap.md §10, session 9). Candidates
+-1.3 % on the variant plant was fitted as -5.1 % with a rate (docs/gap.md §10, session 9).
+Session 10 found most of that overshoot elsewhere: residuals were fractions of the noisy
+reading, so lowering the twin's prediction shrank the residual's noise and the fit gained
+from it in every bin (:mod:`gt_twin.gap.data`, "Residuals"); with the fixed scale the full
+band and the band give -1.59 % and -1.44 % on a -0.89 % step. Candidates
 whose signature exists only in the dynamics (a sensor lag, heat soakage, wrong inertia or
 volume) keep every bin. Scores (:mod:`gt_twin.gap.scoring`) keep every bin either way.
 """
@@ -305,9 +308,7 @@ class FitContext:
         rows = self.bag.ty <= run.t[-1] + 1e-9
         Ys, ok = at_measurements(run, self.bag.ty[rows])
         R = np.full(self.bag.Y.shape, np.nan)
-        Ym = self.bag.Y[rows]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            R[rows] = (Ym - Ys) / Ym
+        R[rows] = self.bag.residuals(Ys, rows)
         okf = np.zeros(self.bag.ty.size, dtype=bool)
         okf[rows] = ok
         if self.offset is not None:

@@ -14,6 +14,16 @@
 - the recorded Ngen at the input stamps (``ngen``, both modes: regimes and load bands);
 - any extra input channels (``humidity``, ``dP_filter``, ``P_back``, ...) for signatures.
 
+**Residuals** (:meth:`BagData.residuals`) are fractions of :attr:`BagData.scale`, a
+centred moving mean of each channel's readings over :data:`SCALE_S`, not of the reading
+itself: divided by the noisy reading, (y - y_twin) / y carries the noise n as
+(n / y)(y_twin / y), so any candidate that lowers the twin's prediction by a fraction b also
+shrinks the residual's noise by b and gains about 2 b of the whitened noise sum of squares
+(docs/gap.md §10, session 10: on the variant plant a -0.84 % T7 bias was fitted as -3.8 %,
+a -0.89 % fuel-LHV step as -3.4 %; with the 10 s scale -1.19 % and -1.59 %). The 10 s mean
+carries about a tenth of the noise's amplitude at 10 Hz and does not depend on the
+candidate.
+
 Times are seconds since the first input stamp (``origin_ns``). Inputs outside the engine's
 envelope are counted per channel (``outside``); they are not clipped (clipping the IGV noise
 at a vane stop biases the input), the diagnosis runs the twin on an envelope widened by
@@ -24,6 +34,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -37,6 +48,23 @@ from gt_twin.units import RPM_PER_RAD_S
 INPUTS = L.INPUT_NAMES  # the plant's input channels (island order)
 MEASURED = L.MEASURED  # the plant's measured channels (island order)
 MODES = L.MODES
+SCALE_S = 10.0  # s, window of the measurement scale residuals are fractions of
+
+
+def measurement_scale(ty: np.ndarray, Y: np.ndarray, window_s: float = SCALE_S
+                      ) -> np.ndarray:
+    """Centred moving mean (N, C) of each channel's finite readings over ``window_s``
+    (edges: shorter windows; NaN where a window holds no finite reading)."""
+    dt = float(np.median(np.diff(ty))) if ty.size > 1 else 1.0
+    w = max(int(round(window_s / dt)) | 1, 1) if dt > 0 else 1
+    fin = np.isfinite(Y)
+    c = np.concatenate([np.zeros((1, Y.shape[1])), np.cumsum(np.where(fin, Y, 0.0), axis=0)])
+    k = np.concatenate([np.zeros((1, Y.shape[1])), np.cumsum(fin, axis=0)])
+    i = np.arange(Y.shape[0])
+    lo, hi = np.clip(i - w // 2, 0, Y.shape[0]), np.clip(i - w // 2 + w, 0, Y.shape[0])
+    n = k[hi] - k[lo]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(n > 0, (c[hi] - c[lo]) / np.maximum(n, 1), np.nan)
 
 
 @dataclass
@@ -57,6 +85,18 @@ class BagData:
     dropped: int = 0  # measurement rows without a finite value in any channel
     igv_pinned: int = 0  # IGV readings set to the stop angle (see pin_igv_stops)
     read: ReadReport | None = None  # what the bag reader read and lost
+
+    @cached_property
+    def scale(self) -> np.ndarray:
+        """(Ny, 5) the readings' 10 s moving mean: residuals are fractions of it (module
+        doc)."""
+        return measurement_scale(self.ty, self.Y)
+
+    def residuals(self, Ys: np.ndarray, rows: np.ndarray | slice = slice(None)
+                  ) -> np.ndarray:
+        """(Y - Ys) / scale on ``rows`` (fractions; non-finite where either is)."""
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return (self.Y[rows] - Ys) / self.scale[rows]
 
     @property
     def read_warning(self) -> str:

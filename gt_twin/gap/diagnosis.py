@@ -232,8 +232,7 @@ def baseline(bag: BagData, spec: TwinSpec) -> tuple[Any, np.ndarray, np.ndarray,
     """The twin as it is on ``bag``: (run, outputs at the measurement rows, valid, R0)."""
     base = run_twin(spec, bag.tu, bag.U)
     Ys, ok = at_measurements(base, bag.ty)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        R0 = (bag.Y - Ys) / bag.Y
+    R0 = bag.residuals(Ys)
     R0[~ok] = PENALTY  # no twin value: a large residual, not a missing one
     return base, Ys, ok, R0
 

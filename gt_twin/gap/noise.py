@@ -179,7 +179,8 @@ def learn(bag: BagData, spec: TwinSpec, base: TwinRun, R: np.ndarray, *,
     for _ in range(max(int(realisations), 0)):
         run = run_twin(spec, bag.tu, bag.U + _perturbation(bag, rng))
         Ym, okm = at_measurements(run, bag.ty)
-        D = (Ym - Yb) / bag.Y
+        with np.errstate(divide="ignore", invalid="ignore"):
+            D = (Ym - Yb) / bag.scale
         D[~(okm & use)] = np.nan
         diffs.append(D)
     if not diffs:
