@@ -15,17 +15,16 @@ import json
 import sys
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from gt_twin.gap.benchmark import is_right  # noqa: E402
+
 
 def _load(folder: Path, name: str) -> tuple[dict, dict, dict]:
     r = json.loads((folder / "results" / name).read_text())
     t = json.loads((folder / "truth" / name).read_text())
     o = folder / "oracle" / name
     return r, t, (json.loads(o.read_text()) if o.exists() else {})
-
-
-def right(verdict: str, expected: str) -> bool:
-    """The benchmark's rule: the expected verdict, or ``model_form`` for ``none``."""
-    return verdict == expected or (expected == "none" and verdict == "model_form")
 
 
 def compare(old: Path, new: Path) -> dict:
@@ -43,7 +42,7 @@ def compare(old: Path, new: Path) -> dict:
                              f"({to['effect']} / {tn['effect']}): not the same cases")
         exp = tn["expected"]
         det = bool(oo.get("detectable")) or tn["effect"] == "none" or exp == "unexplained"
-        a, b = right(ro["verdict"], exp), right(rn["verdict"], exp)
+        a, b = is_right(ro["verdict"], exp), is_right(rn["verdict"], exp)
         if det:
             counts["detectable"] += 1
             counts["old"] += a

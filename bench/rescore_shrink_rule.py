@@ -30,7 +30,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from gt_twin.gap import scoring  # noqa: E402
-from gt_twin.gap.benchmark import score  # noqa: E402
+from gt_twin.gap.benchmark import is_right, score  # noqa: E402
 
 PARTIAL = "the best candidate "  # scoring.verdict's reason for this kind of unexplained
 
@@ -89,7 +89,7 @@ def misses(folders: list[Path]) -> dict:
             o = json.loads((f / "oracle" / p.name).read_text()) \
                 if (f / "oracle" / p.name).exists() else {}
             exp, got = t["expected"], r["verdict"]
-            if got == exp or (exp == "none" and got == "model_form") or \
+            if is_right(got, exp) or \
                     not (o.get("detectable") or t["effect"] == "none" or exp == "unexplained"):
                 continue
             key = f"{t['effect']} -> {got}"

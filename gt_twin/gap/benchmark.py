@@ -658,6 +658,12 @@ def _variant_magnitude_rows(truth: dict, res: dict) -> list[dict]:
              "rel_error": (fit - true) / abs(true) if true else None}]
 
 
+def is_right(verdict: str, expected: str) -> bool:
+    """A verdict the benchmark counts right: the expected one, or ``model_form`` where
+    ``none`` is expected (the change since the reference is nothing)."""
+    return verdict == expected or (expected == "none" and verdict == "model_form")
+
+
 def score(folder: str | Path | Sequence[str | Path]) -> dict[str, Any]:
     """Join results with the truth: confusion, accuracies, false alarms, shrinkage, magnitude.
 
@@ -689,7 +695,7 @@ def score(folder: str | Path | Sequence[str | Path]) -> dict[str, Any]:
         exp, got = t["expected"], r["verdict"]
         cls = t["effect"]
         conf[cls][got] += 1
-        ok = got == exp or (exp == "none" and got == "model_form")
+        ok = is_right(got, exp)
         correct.append(ok)
         per_class[cls].append(ok)
         per_profile[t.get("profile", "?")].append(ok)
